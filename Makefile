@@ -1,0 +1,40 @@
+# Quick start: `make demo` and `make test` on a fresh machine (Python 3.10+ with venv).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+OUT ?= out
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+.PHONY: venv demo test synth paper sweep bench clean colcon
+
+venv: $(STAMP)
+
+$(STAMP): setup.py setup.cfg package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --upgrade pip
+	$(PY) -m pip install -e '.[test,ros]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	mkdir -p $(OUT)
+	$(VENV)/bin/twoview-servo sim --json $(OUT)/demo.json --plot $(OUT)/demo.png
+
+synth: $(STAMP)
+	mkdir -p $(OUT)
+	$(VENV)/bin/twoview-servo synth --start -2 -10 -20 --json $(OUT)/synth.json --plot $(OUT)/synth.png
+
+paper: $(STAMP)
+	$(VENV)/bin/twoview-servo paper --out $(OUT)/paper
+
+sweep: $(STAMP)
+	$(VENV)/bin/twoview-servo sweep --n 200 --json $(OUT)/sweep.json
+
+bench: $(STAMP)
+	$(VENV)/bin/twoview-servo bench --json $(OUT)/bench.json
+
+test: $(STAMP)
+	$(PY) -m pytest -q test
+
+clean:
+	rm -rf $(VENV) build install log $(OUT) *.egg-info

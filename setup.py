@@ -1,0 +1,61 @@
+"""ament_python package: switching epipolar/homography visual servoing for ROS 2 Jazzy."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'twoview_servo_ros'
+
+NODES = {
+    'p3dx_sim': 'twoview_servo_ros.nodes.sim_node:main',
+    'feature_matcher': 'twoview_servo_ros.nodes.matcher_node:main',
+    'model_estimator': 'twoview_servo_ros.nodes.estimator_node:main',
+    'switching_controller': 'twoview_servo_ros.nodes.controller_node:main',
+    'bag_record': 'twoview_servo_ros.nodes.bag_record_node:main',
+    'bag_play': 'twoview_servo_ros.nodes.bag_play_node:main',
+}
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    package_data={package_name: ['sim/assets/*.urdf', 'config/*.yaml']},
+    include_package_data=True,
+    python_requires='>=3.10',
+    # The ROS 2 client library is NOT an install requirement: a user with an apt-installed
+    # ROS 2 Jazzy must not get a second rclpy. The PyPI wheels are the optional `ros` extra.
+    install_requires=[
+        'setuptools',
+        'numpy>=1.24',
+        'opencv-python-headless>=4.8',
+        'pyyaml',
+        'matplotlib',
+        'pybullet>=3.2',
+        'rosbags>=0.10',
+    ],
+    extras_require={
+        'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
+        'test': [
+            'pytest>=7',
+            'hypothesis>=6',
+            'mcap',
+            'mcap-ros2-support',
+            'colcon-core',
+            'colcon-ros',
+            'flake8',
+        ],
+    },
+    zip_safe=True,
+    maintainer='twoview_servo_ros maintainers',
+    maintainer_email='maintainers@twoview-servo.invalid',
+    description='Switching epipolar/homography visual control of a nonholonomic robot.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in NODES.items()]
+        + ['twoview-servo = twoview_servo_ros.cli:main'],
+    },
+)

@@ -1,0 +1,274 @@
+"""The epipolar and homography controllers of Table 1 and the switching controller (section 5).
+
+A controller maps measured outputs and time to (v, w); it knows the camera only through
+``alpha_x`` and never sees a pose. Saturation to the robot's limits is applied outside
+(:func:`core.p3dx.saturate`).
+
+Velocity continuity at a switch (section 5): the inactive controller is kept aligned with the
+active one. Given the active command (v, w), the inactive controller's ``nu = L (v, w)`` is the
+input it would need, and the desired value ``D' = y + (nu - dD/dt) / k`` makes its own law
+return exactly (v, w). The difference ``D' - D`` is an offset on its desired trajectory; once it
+becomes active, the offset fades out with a half-cosine over ``blend_s`` (zero slope at the
+switch, so (v, w) is continuous, and zero at the end, so the final values are the paper's).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+import numpy as np
+
+from .geometry_types import TwoViewGeometry
+from .models import psi_phi_from_homography
+from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
+
+EPIPOLAR = 1   # delta = 1 in the paper
+HOMOGRAPHY = 0  # delta = 0
+NO_MODEL = -1
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Gains and timing of both controllers (one source: config/*.yaml, `controller` keys).
+
+    ``rho`` is the magnitude of the constant that replaces the unknown distance of Table 1;
+    it carries the sign of z, negative while the target is ahead, so ``-rho`` is used.
+    ``d_over_nz`` is the constant gain ``d_pi / n_z``: negative for a plane in front of the
+    target camera that faces it.
+    """
+
+    T1: float = 40.0
+    T2: float = 80.0
+    k_c: float = 0.2
+    k_t: float = 0.2
+    k_13: float = 0.2
+    k_33: float = 0.2
+    rho: float = 10.0
+    d_over_nz: float = -8.0
+    epipolar_increment: float = 0.1
+    h13_T1_ratio: float = -2.0 / 3.0
+    h13_goal: str = 'psi'
+    h13_psi_gain: float = 2.0
+    pre_phase: bool = True
+    psi_min_deg: float = 0.5
+    psi_filter: float = 0.5
+    blend_s: float = 8.0
+    horizon_min_s: float = 20.0
+    e_singular_px: float = 2.0
+    converge_h13_px: float = 1.0
+    converge_h33: float = 0.002
+    converge_hold_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        errs = validate_controller_config(self)
+        if errs:
+            raise ValueError('; '.join(errs))
+
+
+def validate_controller_config(c: ControllerConfig) -> list[str]:
+    """Cross-field checks; returns the reasons a configuration is rejected (empty if fine)."""
+    errs = []
+    for name in ('T2', 'k_c', 'k_t', 'k_13', 'k_33', 'rho', 'blend_s', 'horizon_min_s',
+                 'converge_h13_px', 'converge_h33'):
+        v = getattr(c, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            errs.append(f'{name} must be a positive finite number, got {v!r}')
+    for name in ('T1', 'e_singular_px', 'converge_hold_s', 'epipolar_increment', 'psi_min_deg'):
+        v = getattr(c, name)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            errs.append(f'{name} must be a non-negative finite number, got {v!r}')
+    if math.isfinite(c.T1) and math.isfinite(c.T2) and not c.T1 < c.T2:
+        errs.append(f'T1 ({c.T1}) must be smaller than T2 ({c.T2})')
+    if not (math.isfinite(c.d_over_nz) and c.d_over_nz < 0):
+        errs.append(f'd_over_nz must be negative (plane in front of the target), '
+                    f'got {c.d_over_nz!r}')
+    if c.h13_goal not in ('paper', 'psi'):
+        errs.append(f"h13_goal must be 'paper' or 'psi', got {c.h13_goal!r}")
+    if not (math.isfinite(c.h13_psi_gain) and c.h13_psi_gain > 1.0):
+        errs.append(f'h13_psi_gain must be > 1 (the robot must head past the line of sight), '
+                    f'got {c.h13_psi_gain!r}')
+    if not (0.0 < c.psi_filter <= 1.0):
+        errs.append(f'psi_filter must be in (0, 1], got {c.psi_filter!r}')
+    return errs
+
+
+@dataclass
+class Measurement:
+    """Outputs measured in one frame (centred pixels), and their validity."""
+
+    t: float
+    e_cx: float = float('nan')
+    e_tx: float = float('nan')
+    h13: float = float('nan')
+    h33: float = float('nan')
+    H: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
+    f_valid: bool = False
+    h_valid: bool = False
+
+    @classmethod
+    def from_geometry(cls, t: float, g: TwoViewGeometry) -> 'Measurement':
+        f_ok = bool(g.f_valid and math.isfinite(g.e_cx) and math.isfinite(g.e_tx))
+        h_ok = bool(g.h_valid and np.isfinite(g.H).all() and g.h33 > 0)
+        return cls(t, g.e_cx, g.e_tx, g.h13, g.h33, np.asarray(g.H, float), f_ok, h_ok)
+
+
+class _Tracker:
+    """Shared machinery: nu = dD/dt - k (y - D) with an offset that keeps continuity."""
+
+    def __init__(self, gains: tuple[float, float], blend_s: float):
+        self.k = np.array(gains, float)
+        self.blend_s = blend_s
+        self.offset = np.zeros(2)
+        self.t_active: Optional[float] = None
+        self.started = False
+        self.last = {}
+
+    def _blend(self, t: float) -> tuple[float, float]:
+        if self.t_active is None:
+            return 1.0, 0.0
+        return cosine_decay(t, self.t_active, self.t_active + self.blend_s, 1.0, 0.0)
+
+    def desired(self, t: float, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        D, dD = self.nominal(t, m)
+        b, db = self._blend(t)
+        return D + b * self.offset, dD + db * self.offset
+
+    def nominal(self, t: float, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def align(self, t: float, m: Measurement, v: float, w: float) -> None:
+        """Set the offset so that this law would command (v, w) now (inactive controller)."""
+        D, dD = self.nominal(t, m)
+        # invert the law as compute() applies it (the damped epipolar inverse included), so
+        # that compute() returns exactly (v, w) at this measurement
+        nu, *_ = np.linalg.lstsq(self.Linv(m), np.array([v, w]), rcond=None)
+        D_req = self.outputs(m) + (nu - dD) / self.k
+        off = D_req - D
+        if np.isfinite(off).all():
+            self.offset = off
+        self.t_active = None
+
+    def activate(self, t: float) -> None:
+        self.t_active = t
+
+    def nu(self, t: float, m: Measurement) -> np.ndarray:
+        D, dD = self.desired(t, m)
+        y = self.outputs(m)
+        self.last = {'y': y, 'D': D, 'dD': dD}
+        return dD - self.k * (y - D)
+
+
+class EpipolarController(_Tracker):
+    """Table 1, left: outputs (e_cx, e_tx), v = -rho cos^2(psi) nu_t / (alpha sin(phi - psi))."""
+
+    def __init__(self, config: ControllerConfig, alpha_x: float):
+        super().__init__((config.k_c, config.k_t), config.blend_s)
+        self.cfg = config
+        self.alpha = alpha_x
+        self.rho = -abs(config.rho)  # the sign of z: the target is ahead
+        self.traj: Optional[EpipolarTrajectory] = None
+
+    def start(self, t: float, m: Measurement) -> None:
+        c = self.cfg
+        self.traj = EpipolarTrajectory.plan(t, m.e_cx, m.e_tx, c.T1, c.T2,
+                                            c.epipolar_increment, c.pre_phase)
+        self.started = True
+
+    def outputs(self, m: Measurement) -> np.ndarray:
+        return np.array([m.e_cx, m.e_tx])
+
+    def angles(self, m: Measurement) -> tuple[float, float]:
+        """(phi - psi, psi) from the epipoles, principal branches (eq. 3)."""
+        return math.atan(m.e_cx / self.alpha), -math.atan(m.e_tx / self.alpha)
+
+    def L(self, m: Measurement) -> np.ndarray:
+        a = self.alpha
+        d, psi = self.angles(m)
+        s, c2, cp2 = math.sin(d), math.cos(d) ** 2, math.cos(psi) ** 2
+        return np.array([[-a * s / (self.rho * c2), a / c2], [-a * s / (self.rho * cp2), 0.0]])
+
+    def nominal(self, t: float, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        D, dD = self.traj(t)
+        return np.array(D), np.array(dD)
+
+    def singular(self, m: Measurement) -> bool:
+        return abs(m.e_cx) < self.cfg.e_singular_px
+
+    def Linv(self, m: Measurement) -> np.ndarray:
+        """L_F^-1 of Table 1 as applied, shape (2, 2).
+
+        det L_F = 0 at e_cx = 0: a damped inverse 1/s -> s / (s^2 + eps^2) keeps v bounded
+        and continuous through the crossing (it goes to 0 there instead of changing sign
+        through infinity); away from it, it is the exact law of Table 1.
+        """
+        d, psi = self.angles(m)
+        s = math.sin(d)
+        eps = math.sin(math.atan(self.cfg.e_singular_px / self.alpha))
+        inv_s = s / (s * s + eps * eps) if abs(s) < 10 * eps else 1.0 / s
+        cp2 = math.cos(psi) ** 2
+        return np.array([[0.0, -self.rho * cp2 * inv_s], [math.cos(d) ** 2, -cp2]]) / self.alpha
+
+    def compute(self, t: float, m: Measurement) -> tuple[float, float]:
+        v, w = self.Linv(m) @ self.nu(t, m)
+        return float(v), float(w)
+
+
+class HomographyController(_Tracker):
+    """Table 1, right: outputs (h13, h33), v = d/n_z (h13 nu_13 / (a^2 h33) + nu_33)."""
+
+    def __init__(self, config: ControllerConfig, alpha_x: float):
+        super().__init__((config.k_13, config.k_33), config.blend_s)
+        self.cfg = config
+        self.alpha = alpha_x
+        self.traj: Optional[HomographyTrajectory] = None
+        self.psi = float('nan')
+        self.psi_dot = 0.0
+        self._psi_t: Optional[float] = None
+
+    def update_psi(self, t: float, psi: float) -> None:
+        """Low-pass psi(t) (from the images) and its rate, the input of eq. 10."""
+        if not math.isfinite(psi):
+            return
+        if self._psi_t is None or not math.isfinite(self.psi):
+            self.psi, self.psi_dot, self._psi_t = psi, 0.0, t
+            return
+        dt = t - self._psi_t
+        if dt <= 0:
+            return
+        a = self.cfg.psi_filter
+        new = self.psi + a * (psi - self.psi)
+        self.psi_dot = self.psi_dot + a * ((new - self.psi) / dt - self.psi_dot)
+        self.psi, self._psi_t = new, t
+
+    def start(self, t: float, m: Measurement, T1: Optional[float] = None,
+              T2: Optional[float] = None) -> None:
+        c = self.cfg
+        self.traj = HomographyTrajectory.plan(
+            t, m.h13, m.h33, self.psi, c.T1 if T1 is None else T1, c.T2 if T2 is None else T2,
+            c.pre_phase, c.h13_T1_ratio, math.radians(c.psi_min_deg),
+            goal=c.h13_goal, psi_gain=c.h13_psi_gain, alpha_x=self.alpha)
+        self.started = True
+
+    def outputs(self, m: Measurement) -> np.ndarray:
+        return np.array([m.h13, m.h33])
+
+    def L(self, m: Measurement) -> np.ndarray:
+        a, k = self.alpha, 1.0 / self.cfg.d_over_nz
+        return np.array([[0.0, a * m.h33], [k, -m.h13 / a]])
+
+    def nominal(self, t: float, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        tr = self.traj
+        if tr.needs_psi_T1 and t >= tr.t1 and math.isfinite(self.psi):
+            self.traj = tr = tr.with_psi_T1(self.psi)
+        D, dD = tr(t, self.psi, self.psi_dot)
+        return np.array(D), np.array(dD)
+
+    def Linv(self, m: Measurement) -> np.ndarray:
+        """L_H^-1 of Table 1, shape (2, 2)."""
+        a, g = self.alpha, self.cfg.d_over_nz
+        return np.array([[g * m.h13 / (a * a * m.h33), g], [1.0 / (a * m.h33), 0.0]])
+
+    def compute(self, t: float, m: Measurement) -> tuple[float, float]:
+        v, w = self.Linv(m) @ self.nu(t, m)
+        return float(v), float(w)

@@ -1,0 +1,315 @@
+"""F and H from correspondences, with the quality scores the switching policy reads.
+
+Coordinates handed to :func:`estimate` are pixels; they are centred at the principal point
+once here, so every F, H and epipole downstream is in centred pixels (as in the control law).
+Conventions: ``p_current^T F p_target = 0`` and ``p_current ~ H p_target`` (DESIGN.md).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from .camera import PinholeCamera
+from .geometry_types import TwoViewGeometry
+
+OPENCV_METHODS = {
+    'ransac': cv2.RANSAC,
+    'lmeds': cv2.LMEDS,
+    'magsac': cv2.USAC_MAGSAC,
+    'usac_default': cv2.USAC_DEFAULT,
+    'usac_accurate': cv2.USAC_ACCURATE,
+    'usac_fast': cv2.USAC_FAST,
+    'usac_prosac': cv2.USAC_PROSAC,
+}
+F_METHODS = ('planar',) + tuple(OPENCV_METHODS)
+H_METHODS = tuple(OPENCV_METHODS)
+
+
+class DegenerateInputError(ValueError):
+    """Correspondences that cannot define a model (collinear, coincident, non-finite)."""
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Robust estimation settings (thresholds in pixels).
+
+    ``f_method='planar'`` fits the planar-motion fundamental matrix (camera y axis along the
+    rotation axis, no vertical translation: F = [[0, a, 0], [b, 0, c], [0, d, 0]]) with a
+    3-point RANSAC; the OpenCV methods fit a general F.
+    """
+
+    f_method: str = 'planar'
+    f_threshold_px: float = 1.5
+    h_method: str = 'magsac'
+    h_threshold_px: float = 2.5
+    confidence: float = 0.999
+    max_iters: int = 1000
+    min_matches: int = 12
+    min_inliers: int = 10
+    planar_ratio: float = 0.95
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.f_method not in F_METHODS:
+            raise ValueError(f'f_method {self.f_method!r} not in {F_METHODS}')
+        if self.h_method not in H_METHODS:
+            raise ValueError(f'h_method {self.h_method!r} not in {H_METHODS}')
+        for name in ('f_threshold_px', 'h_threshold_px'):
+            v = getattr(self, name)
+            if not (0.0 < v <= 100.0):
+                raise ValueError(f'{name} must be in (0, 100] px, got {v!r}')
+        if not (0.5 <= self.confidence < 1.0):
+            raise ValueError(f'confidence must be in [0.5, 1), got {self.confidence!r}')
+        if self.max_iters < 1:
+            raise ValueError(f'max_iters must be >= 1, got {self.max_iters!r}')
+        if self.min_matches < 8 or self.min_inliers < 4:
+            raise ValueError(f'min_matches must be >= 8 and min_inliers >= 4, got '
+                             f'{self.min_matches}, {self.min_inliers}')
+        if not (0.0 < self.planar_ratio <= 1.0):
+            raise ValueError(f'planar_ratio must be in (0, 1], got {self.planar_ratio!r}')
+
+
+def _check_points(cur: np.ndarray, tgt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    cur = np.asarray(cur, np.float64).reshape(-1, 2)
+    tgt = np.asarray(tgt, np.float64).reshape(-1, 2)
+    if cur.shape != tgt.shape:
+        raise ValueError(f'current and target point counts differ: {len(cur)} != {len(tgt)}')
+    ok = np.isfinite(cur).all(axis=1) & np.isfinite(tgt).all(axis=1)
+    return cur[ok], tgt[ok]
+
+
+def _spread_ratio(p: np.ndarray) -> float:
+    """Smallest over largest singular value of the centred point set (0 = collinear)."""
+    q = p - p.mean(axis=0)
+    s = np.linalg.svd(q, compute_uv=False)
+    return float(s[-1] / s[0]) if s[0] > 0 else 0.0
+
+
+def sampson_distance(F: np.ndarray, cur: np.ndarray, tgt: np.ndarray) -> np.ndarray:
+    """First-order geometric distance (px) of each pair (N,) to ``p_c^T F p_t = 0``."""
+    xt = np.column_stack([tgt, np.ones(len(tgt))])
+    xc = np.column_stack([cur, np.ones(len(cur))])
+    Fxt = xt @ F.T
+    Ftxc = xc @ F
+    num = np.einsum('ij,ij->i', xc, Fxt)
+    den = Fxt[:, 0] ** 2 + Fxt[:, 1] ** 2 + Ftxc[:, 0] ** 2 + Ftxc[:, 1] ** 2
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return np.abs(num) / np.sqrt(den)
+
+
+def transfer_error(H: np.ndarray, cur: np.ndarray, tgt: np.ndarray) -> np.ndarray:
+    """|H p_t - p_c| in px (N,); inf where H sends a point to infinity."""
+    xt = np.column_stack([tgt, np.ones(len(tgt))]) @ H.T
+    with np.errstate(divide='ignore', invalid='ignore'):
+        proj = xt[:, :2] / xt[:, 2:3]
+        err = np.linalg.norm(proj - cur, axis=1)
+    err[~np.isfinite(err)] = np.inf
+    return err
+
+
+def _planar_rows(cur: np.ndarray, tgt: np.ndarray) -> np.ndarray:
+    # p_c^T F p_t with F = [[0,a,0],[b,0,c],[0,d,0]] = a u_c v_t + b v_c u_t + c v_c + d v_t
+    return np.column_stack([cur[:, 0] * tgt[:, 1], cur[:, 1] * tgt[:, 0], cur[:, 1], tgt[:, 1]])
+
+
+def _planar_F(params: np.ndarray) -> np.ndarray:
+    a, b, c, d = params
+    return np.array([[0.0, a, 0.0], [b, 0.0, c], [0.0, d, 0.0]])
+
+
+def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
+                           max_iters: int, confidence: float, rng: np.random.Generator
+                           ) -> tuple[np.ndarray | None, np.ndarray]:
+    """3-point RANSAC for the planar-motion F, then least squares on the inliers.
+
+    Returns ``(F, inlier_mask)``; F is None when no hypothesis has enough support.
+    """
+    n = len(cur)
+    if n < 3:
+        return None, np.zeros(n, bool)
+    # Scale rows for conditioning: u, v ~ 1 after dividing by the mean radius.
+    s = max(float(np.sqrt((np.concatenate([cur, tgt]) ** 2).sum(axis=1).mean())), 1e-9)
+    A = _planar_rows(cur / s, tgt / s)
+    best_mask, best_count, best_cost = np.zeros(n, bool), 0, np.inf
+    batch = 64
+    it = 0
+    needed = max_iters
+    while it < min(max_iters, needed):
+        m = min(batch, max_iters - it)
+        idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(m)])
+        _, _, vt = np.linalg.svd(A[idx])            # (m, 4, 4)
+        params = vt[:, -1, :]                        # null vectors (m, 4)
+        for p in params:
+            F = _planar_F(p)
+            d = sampson_distance(F, cur / s, tgt / s) * s
+            inl = d < threshold
+            cnt = int(inl.sum())
+            cost = float(np.minimum(d, threshold).sum()) if cnt else np.inf
+            if cnt > best_count or (cnt == best_count and cost < best_cost):
+                best_mask, best_count, best_cost = inl, cnt, cost
+        it += m
+        w = best_count / n
+        if 0.0 < w < 1.0:
+            needed = int(math.ceil(math.log(1 - confidence) / math.log(1 - w ** 3)))
+        elif w >= 1.0:
+            break
+    if best_count < 3:
+        return None, best_mask
+    mask = best_mask
+    cs, ts = cur / s, tgt / s
+    weights = np.ones(n)
+    for _ in range(5):
+        # Sampson-weighted least squares on the inliers: the algebraic residual divided by
+        # its gradient norm is the geometric error to first order, so reweighting removes the
+        # bias plain algebraic least squares has under pixel noise.
+        _, _, vt = np.linalg.svd(A[mask] * weights[mask, None])
+        F = _planar_F(vt[-1])
+        d = sampson_distance(F, cs, ts) * s
+        xt = np.column_stack([ts, np.ones(n)]) @ F.T
+        xc = np.column_stack([cs, np.ones(n)]) @ F
+        grad = np.sqrt(xt[:, 0] ** 2 + xt[:, 1] ** 2 + xc[:, 0] ** 2 + xc[:, 1] ** 2)
+        weights = 1.0 / np.maximum(grad, 1e-12)
+        new_mask = d < threshold
+        if new_mask.sum() < 3:
+            break
+        mask = new_mask
+    # back to unscaled pixel coordinates: p' = p / s  ->  F_px = S^T F S with S = diag(1/s)
+    S = np.diag([1.0 / s, 1.0 / s, 1.0])
+    # the row terms c v_c and d v_t carry one 1/s factor less than the bilinear terms
+    F = S @ F @ S * s
+    return F / np.linalg.norm(F), mask
+
+
+def _opencv_fundamental(cur, tgt, cfg: EstimatorConfig):
+    method = OPENCV_METHODS[cfg.f_method]
+    cv2.setRNGSeed(cfg.seed)
+    F, mask = cv2.findFundamentalMat(tgt, cur, method, cfg.f_threshold_px, cfg.confidence,
+                                     cfg.max_iters)
+    if F is None or F.shape != (3, 3):
+        return None, np.zeros(len(cur), bool)
+    return F / np.linalg.norm(F), mask.ravel().astype(bool)
+
+
+def _epipoles(F: np.ndarray) -> tuple[float, float]:
+    """x-coordinates of the epipoles (e_cx, e_tx): F e_t = 0 and F^T e_c = 0."""
+    _, _, vt = np.linalg.svd(F)
+    e_t = vt[-1]
+    _, _, vt = np.linalg.svd(F.T)
+    e_c = vt[-1]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return float(e_c[0] / e_c[2]), float(e_t[0] / e_t[2])
+
+
+def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamera,
+             config: EstimatorConfig = EstimatorConfig(), stamp: float = 0.0
+             ) -> TwoViewGeometry:
+    """Estimate F and H from matched pixels, current (N, 2) against target (N, 2).
+
+    Never raises on bad data: too few or degenerate correspondences come back as a
+    :class:`TwoViewGeometry` with ``f_valid = h_valid = False`` and the ``reason``.
+    """
+    try:
+        cur, tgt = _check_points(current_px, target_px)
+    except ValueError as exc:
+        return TwoViewGeometry(stamp=stamp, n_matches=0, reason=str(exc))
+    n = len(cur)
+    if n < config.min_matches:
+        return TwoViewGeometry(stamp=stamp, n_matches=n,
+                               reason=f'too few matches: {n} < {config.min_matches}')
+    cur = camera.centred(cur)
+    tgt = camera.centred(tgt)
+    spread = min(_spread_ratio(cur), _spread_ratio(tgt))
+    if spread < 1e-3:
+        return TwoViewGeometry(stamp=stamp, n_matches=n,
+                               reason=f'degenerate points: spread ratio {spread:.2e} '
+                                      '(collinear or coincident)')
+    reasons = []
+    # --- homography, target -> current
+    cv2.setRNGSeed(config.seed)
+    H, hmask = cv2.findHomography(tgt, cur, OPENCV_METHODS[config.h_method],
+                                  config.h_threshold_px, maxIters=config.max_iters,
+                                  confidence=config.confidence)
+    h_valid = False
+    h_in = 0
+    h_res = float('nan')
+    if H is not None and H.shape == (3, 3) and np.isfinite(H).all() and abs(H[1, 1]) > 1e-12:
+        H = H / H[1, 1]
+        hmask = hmask.ravel().astype(bool)
+        h_in = int(hmask.sum())
+        err_h = transfer_error(H, cur, tgt)
+        h_res = float(np.sqrt(np.mean(err_h[hmask] ** 2))) if h_in else float('nan')
+        if h_in < config.min_inliers:
+            reasons.append(f'H: {h_in} inliers < {config.min_inliers}')
+        elif not H[2, 2] > 0.0:
+            reasons.append(f'H: h33 = {H[2, 2]:.3g} <= 0 (plane behind a camera)')
+        elif abs(np.linalg.det(H)) < 1e-9:
+            reasons.append('H: singular')
+        else:
+            h_valid = True
+    else:
+        H = np.full((3, 3), np.nan)
+        err_h = np.full(n, np.inf)
+        hmask = np.zeros(n, bool)
+        reasons.append('H: estimation failed')
+    # --- fundamental matrix
+    if config.f_method == 'planar':
+        rng = np.random.default_rng(config.seed)
+        F, fmask = fit_planar_fundamental(cur, tgt, config.f_threshold_px, config.max_iters,
+                                          config.confidence, rng)
+    else:
+        F, fmask = _opencv_fundamental(cur, tgt, config)
+    f_valid = False
+    f_in = int(fmask.sum())
+    f_res = float('nan')
+    e_cx = e_tx = float('nan')
+    parallax = float('nan')
+    if F is not None and np.isfinite(F).all():
+        d = sampson_distance(F, cur, tgt)
+        f_res = float(np.sqrt(np.mean(d[fmask] ** 2))) if f_in else float('nan')
+        e_cx, e_tx = _epipoles(F)
+        off_plane = fmask & ~hmask
+        parallax = float(np.median(err_h[off_plane])) if off_plane.any() else 0.0
+        if not np.isfinite(parallax):
+            parallax = float('nan')
+        if f_in < config.min_inliers:
+            reasons.append(f'F: {f_in} inliers < {config.min_inliers}')
+        elif not (math.isfinite(e_cx) and math.isfinite(e_tx)):
+            reasons.append('F: epipole at infinity')
+        elif h_valid and int((fmask & hmask).sum()) >= config.planar_ratio * f_in:
+            reasons.append(f'F: degenerate, H explains {(fmask & hmask).sum()}/{f_in} '
+                           'F inliers (planar scene or short baseline)')
+        else:
+            f_valid = True
+    else:
+        F = np.full((3, 3), np.nan)
+        reasons.append('F: estimation failed')
+    return TwoViewGeometry(stamp=stamp, n_matches=n, F=F, H=H, e_cx=e_cx, e_tx=e_tx,
+                           f_inliers=f_in, h_inliers=h_in, f_residual_px=f_res,
+                           h_residual_px=h_res, parallax_px=parallax, f_valid=f_valid,
+                           h_valid=h_valid, reason='; '.join(reasons))
+
+
+class TwoViewEstimator:
+    """Stateful wrapper of :func:`estimate` that adds the epipole jump between frames."""
+
+    def __init__(self, camera: PinholeCamera, config: EstimatorConfig = EstimatorConfig()):
+        self.camera = camera
+        self.config = config
+        self._prev: tuple[float, float] | None = None
+
+    def reset(self) -> None:
+        self._prev = None
+
+    def __call__(self, current_px: np.ndarray, target_px: np.ndarray,
+                 stamp: float = 0.0) -> TwoViewGeometry:
+        g = estimate(current_px, target_px, self.camera, self.config, stamp)
+        if not g.f_valid:
+            return g
+        jump = float('nan')
+        if self._prev is not None:
+            jump = max(abs(g.e_cx - self._prev[0]), abs(g.e_tx - self._prev[1]))
+        self._prev = (g.e_cx, g.e_tx)
+        return replace(g, epipole_jump_px=jump)

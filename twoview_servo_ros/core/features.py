@@ -1,0 +1,304 @@
+"""Feature detection and matching between the current and the target image.
+
+The target's keypoints and descriptors are computed once (``FeatureMatcher.set_target``);
+each ``match`` detects in the current image only and matches it against them: brute force,
+k = 2 nearest neighbours, Lowe's ratio test and an optional mutual (cross) check. Hamming
+distance for binary descriptors (ORB, BRISK, AKAZE), L2 for float ones (SIFT, KAZE).
+
+Pixel coordinates are OpenCV's (x right, y down, the centre of the top-left pixel at (0, 0));
+callers centre them at the principal point. Pure numpy/OpenCV: no rclpy here.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+import cv2
+import numpy as np
+
+# Detector name -> OpenCV factory. Which exist depends on the OpenCV build: the PyPI 5.x
+# wheels ship ORB and SIFT only (see ``available_detectors``).
+_FACTORIES = {
+    'orb': 'ORB_create',
+    'sift': 'SIFT_create',
+    'brisk': 'BRISK_create',
+    'kaze': 'KAZE_create',
+    'akaze': 'AKAZE_create',
+}
+_MONO = ('luma', 'green', 'mean')
+
+
+def available_detectors() -> tuple[str, ...]:
+    """The detector names this OpenCV build offers, e.g. ``('orb', 'sift')``."""
+    return tuple(name for name, fn in _FACTORIES.items() if hasattr(cv2, fn))
+
+
+@dataclass(frozen=True)
+class MatcherConfig:
+    """Detector and matcher settings (the ``matcher`` block of the params YAML).
+
+    - ``detector``: one of ``available_detectors()``.
+    - ``n_features``: the strongest keypoints kept per image (by detector response).
+    - ``ratio``: Lowe's ratio test, keep a match when ``d1 / d2 < ratio``; in (0, 1].
+    - ``cross_check``: also require the target keypoint's best match to be the current one.
+    - ``max_matches``: keep the best ``max_matches`` (lowest ratio); 0 keeps all.
+    - ``grid_rows`` x ``grid_cols``: spread keypoints over a grid (at most
+      ``ceil(n_features / cells)`` per cell, strongest first); 1 x 1 disables it.
+    - ``min_target_features``: fewer target keypoints than this is an error.
+    - ``mono``: colour to grey: ``'luma'`` (ITU-R 601 weights), ``'green'`` or ``'mean'``.
+    - ``orb_*``: ORB pyramid (``scale_factor``, ``n_levels``) and FAST threshold;
+      ``sift_contrast_threshold``: SIFT's contrast threshold.
+    """
+
+    detector: str = 'orb'
+    n_features: int = 1000
+    ratio: float = 0.8
+    cross_check: bool = True
+    max_matches: int = 0
+    grid_rows: int = 1
+    grid_cols: int = 1
+    min_target_features: int = 8
+    mono: str = 'luma'
+    orb_scale_factor: float = 1.2
+    orb_n_levels: int = 8
+    orb_fast_threshold: int = 20
+    sift_contrast_threshold: float = 0.04
+
+    def __post_init__(self) -> None:
+        avail = available_detectors()
+        if self.detector not in avail:
+            raise ValueError(f'detector must be one of {avail} (this OpenCV '
+                             f'{cv2.__version__}), got {self.detector!r}')
+        ints = {'n_features': 1, 'max_matches': 0, 'grid_rows': 1, 'grid_cols': 1,
+                'min_target_features': 2, 'orb_n_levels': 1, 'orb_fast_threshold': 1}
+        for name, lo in ints.items():
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
+                raise ValueError(f'{name} must be an integer >= {lo}, got {val!r}')
+        if not (isinstance(self.ratio, (int, float)) and 0.0 < self.ratio <= 1.0):
+            raise ValueError(f'ratio must be in (0, 1], got {self.ratio!r}')
+        if not isinstance(self.cross_check, (bool, np.bool_)):
+            raise ValueError(f'cross_check must be a bool, got {self.cross_check!r}')
+        if self.mono not in _MONO:
+            raise ValueError(f'mono must be one of {_MONO}, got {self.mono!r}')
+        if not (isinstance(self.orb_scale_factor, (int, float))
+                and 1.0 < self.orb_scale_factor <= 4.0):
+            raise ValueError(f'orb_scale_factor must be in (1, 4], got {self.orb_scale_factor!r}')
+        if not (isinstance(self.sift_contrast_threshold, (int, float))
+                and 0.0 < self.sift_contrast_threshold < 1.0):
+            raise ValueError('sift_contrast_threshold must be in (0, 1), '
+                             f'got {self.sift_contrast_threshold!r}')
+        if self.min_target_features > self.n_features:
+            raise ValueError(f'min_target_features ({self.min_target_features}) exceeds '
+                             f'n_features ({self.n_features})')
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> 'MatcherConfig':
+        """Build from a parameter mapping; unknown keys are an error (typos must not pass)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f'unknown matcher settings {unknown}; known: {sorted(known)}')
+        return cls(**dict(d))
+
+    @property
+    def binary(self) -> bool:
+        """True when the descriptors are binary (Hamming distance)."""
+        return self.detector in ('orb', 'brisk', 'akaze')
+
+
+@dataclass(frozen=True)
+class Matches:
+    """Putative correspondences between the current and the target image.
+
+    - ``current_px`` (N, 2) float32, ``target_px`` (N, 2) float32: pixel coordinates.
+    - ``score`` (N,) float32: Lowe's ratio ``d1 / d2`` in [0, ratio), lower is better; rows
+      are sorted by it (ties by distance, then keypoint index).
+    - ``n_current_features``, ``n_target_features``: keypoints with descriptors in each image.
+    """
+
+    current_px: np.ndarray
+    target_px: np.ndarray
+    score: np.ndarray
+    n_current_features: int
+    n_target_features: int
+
+    def __len__(self) -> int:
+        return int(self.score.shape[0])
+
+    @classmethod
+    def empty(cls, n_current: int, n_target: int) -> 'Matches':
+        z2 = np.zeros((0, 2), np.float32)
+        return cls(z2, z2.copy(), np.zeros(0, np.float32), int(n_current), int(n_target))
+
+
+def to_grey(image: np.ndarray, rgb: bool = True, mono: str = 'luma') -> np.ndarray:
+    """An 8-bit grey image (H, W) from (H, W) / (H, W, 1) mono or (H, W, 3|4) colour.
+
+    ``rgb`` says the channel order of colour input (False: BGR, as cv2.imread returns it);
+    a fourth (alpha) channel is ignored. uint16 input is scaled to 8 bits.
+    """
+    img = np.asarray(image)
+    if img.size == 0:
+        raise ValueError(f'empty image, shape {img.shape}')
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise ValueError(f'image dtype must be uint8 or uint16, got {img.dtype}')
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    if img.ndim == 2:
+        return np.ascontiguousarray(img)
+    if img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise ValueError(f'image must be (H, W), (H, W, 1), (H, W, 3) or (H, W, 4), '
+                         f'got shape {img.shape}')
+    img = img[:, :, :3]
+    if mono == 'green':
+        return np.ascontiguousarray(img[:, :, 1])
+    if mono == 'mean':
+        return (img.astype(np.uint16).sum(axis=2) // 3).astype(np.uint8)
+    code = cv2.COLOR_RGB2GRAY if rgb else cv2.COLOR_BGR2GRAY
+    return cv2.cvtColor(np.ascontiguousarray(img), code)
+
+
+class FeatureMatcher:
+    """Detects features once in the target image and matches each current image against them.
+
+    Not thread-safe: OpenCV's detectors keep state; use one matcher per thread.
+    """
+
+    def __init__(self, config: MatcherConfig | None = None) -> None:
+        self.config = config if config is not None else MatcherConfig()
+        self._detector = self._make_detector()
+        norm = cv2.NORM_HAMMING if self.config.binary else cv2.NORM_L2
+        # crossCheck stays off: it is incompatible with k = 2; the mutual check is ours.
+        self._bf = cv2.BFMatcher(norm, False)
+        self._target_px: np.ndarray | None = None
+        self._target_desc: np.ndarray | None = None
+        self.target_shape: tuple[int, int] | None = None
+
+    def _make_detector(self) -> Any:
+        c = self.config
+        # With a grid, over-detect so that sparse cells still get their quota.
+        n = c.n_features * (4 if c.grid_rows * c.grid_cols > 1 else 1)
+        if c.detector == 'orb':
+            return cv2.ORB_create(nfeatures=n, scaleFactor=float(c.orb_scale_factor),
+                                  nlevels=int(c.orb_n_levels),
+                                  fastThreshold=int(c.orb_fast_threshold))
+        if c.detector == 'sift':
+            return cv2.SIFT_create(nfeatures=n,
+                                   contrastThreshold=float(c.sift_contrast_threshold))
+        return getattr(cv2, _FACTORIES[c.detector])()
+
+    @property
+    def has_target(self) -> bool:
+        return self._target_desc is not None
+
+    @property
+    def target_px(self) -> np.ndarray:
+        """The target keypoints, (M, 2) float32 pixels."""
+        if self._target_px is None:
+            raise RuntimeError('no target image set: call set_target() first')
+        return self._target_px
+
+    @property
+    def n_target_features(self) -> int:
+        return 0 if self._target_px is None else int(self._target_px.shape[0])
+
+    def detect(self, image: np.ndarray, rgb: bool = True
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Keypoints (K, 2) float32 pixels and descriptors (K, D) (None when K = 0)."""
+        grey = to_grey(image, rgb, self.config.mono)
+        kps = self._detector.detect(grey, None)
+        kps = self._select(list(kps), grey.shape)
+        if not kps:
+            return np.zeros((0, 2), np.float32), None
+        kps, desc = self._detector.compute(grey, kps)
+        if desc is None or len(kps) == 0:
+            return np.zeros((0, 2), np.float32), None
+        pts = np.array([k.pt for k in kps], np.float32).reshape(-1, 2)
+        return pts, desc
+
+    def _select(self, kps: list, shape: tuple[int, ...]) -> list:
+        """The strongest ``n_features`` keypoints, spread over the grid; deterministic order."""
+        c = self.config
+        if not kps:
+            return []
+        kps.sort(key=lambda k: (-k.response, k.pt[1], k.pt[0], -k.size, k.angle, k.octave))
+        cells = c.grid_rows * c.grid_cols
+        if cells > 1:
+            h, w = shape[:2]
+            quota = math.ceil(c.n_features / cells)
+            used: dict[int, int] = {}
+            kept = []
+            for k in kps:
+                r = min(int(k.pt[1] * c.grid_rows / h), c.grid_rows - 1)
+                q = min(int(k.pt[0] * c.grid_cols / w), c.grid_cols - 1)
+                cell = r * c.grid_cols + q
+                if used.get(cell, 0) < quota:
+                    used[cell] = used.get(cell, 0) + 1
+                    kept.append(k)
+            kps = kept
+        return kps[:c.n_features]
+
+    def set_target(self, image: np.ndarray, rgb: bool = True) -> int:
+        """Detect and describe the target image once; returns the number of target features.
+
+        ``image``: (H, W) uint8 mono or (H, W, 3) colour (``rgb`` gives the channel order).
+        Raises ``ValueError`` on an empty image or fewer than ``min_target_features``.
+        """
+        pts, desc = self.detect(image, rgb)
+        n = int(pts.shape[0])
+        if n < self.config.min_target_features:
+            raise ValueError(f'target image has {n} features, at least '
+                             f'{self.config.min_target_features} needed '
+                             f'(detector {self.config.detector!r})')
+        self._target_px, self._target_desc = pts, desc
+        self.target_shape = tuple(np.asarray(image).shape[:2])
+        return n
+
+    def match(self, image: np.ndarray, rgb: bool = True) -> Matches:
+        """Match the current image, (H, W) mono or (H, W, 3) colour, against the target.
+
+        A current image with too few features gives empty ``Matches`` (a blank view is a
+        runtime event, not an error); an empty array raises ``ValueError``.
+        """
+        if self._target_desc is None or self._target_px is None:
+            raise RuntimeError('no target image set: call set_target() first')
+        pts, desc = self.detect(image, rgb)
+        n_cur, n_tgt = int(pts.shape[0]), self.n_target_features
+        if desc is None or n_cur == 0:
+            return Matches.empty(n_cur, n_tgt)
+        qi, ti, dist, score = self._ratio_matches(desc, self._target_desc)
+        if self.config.cross_check and qi.size:
+            back = self._bf.match(self._target_desc, desc)
+            best_cur = np.full(n_tgt, -1, np.int64)
+            for m in back:
+                best_cur[m.queryIdx] = m.trainIdx
+            keep = best_cur[ti] == qi
+            qi, ti, dist, score = qi[keep], ti[keep], dist[keep], score[keep]
+        order = np.lexsort((ti, qi, dist, score))
+        if self.config.max_matches:
+            order = order[:self.config.max_matches]
+        return Matches(pts[qi[order]].astype(np.float32),
+                       self._target_px[ti[order]].astype(np.float32),
+                       score[order].astype(np.float32), n_cur, n_tgt)
+
+    def _ratio_matches(self, desc_cur: np.ndarray, desc_tgt: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Current index, target index, distance and ratio of the matches passing the test."""
+        knn = self._bf.knnMatch(desc_cur, desc_tgt, k=2)
+        rows = [(p[0].queryIdx, p[0].trainIdx, p[0].distance, p[1].distance)
+                for p in knn if len(p) == 2]
+        if not rows:
+            e = np.zeros(0, np.int64)
+            return e, e.copy(), np.zeros(0), np.zeros(0)
+        a = np.array(rows, float)
+        d1, d2 = a[:, 2], a[:, 3]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            # d2 == 0 means two identical best candidates: ambiguous, score 1 (rejected).
+            score = np.where(d2 > 0, d1 / np.where(d2 > 0, d2, 1.0), 1.0)
+        keep = score < self.config.ratio
+        return (a[keep, 0].astype(np.int64), a[keep, 1].astype(np.int64), d1[keep],
+                score[keep])

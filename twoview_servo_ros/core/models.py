@@ -1,0 +1,80 @@
+"""Planar-motion two-view models: epipoles (eq. 3) and homography (eq. 7-9).
+
+Signs follow ``core.frames``. The plane of eq. 7 is ``n^T X = -d_pi`` in the target camera
+frame, with ``d_pi > 0``; a plane in front of the target camera, facing it, has ``n_z < 0``
+and so ``d_pi / n_z < 0`` (the paper's Prop. 4.1 assumes ``n_z < 0``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .frames import Pose2D, R_w_c
+
+
+def epipoles(pose: Pose2D, alpha_x: float) -> tuple[float, float]:
+    """(e_cx, e_tx) of eq. 3, centred pixels, for a robot at ``pose``; the target at the origin."""
+    x, z, phi = pose
+    psi = psi_principal(x, z)
+    return alpha_x * math.tan(phi - psi), -alpha_x * math.tan(psi)
+
+
+def psi_principal(x: float, z: float) -> float:
+    """psi = -atan(x / z) on the principal branch (Fig. 1), so rho carries the sign of z."""
+    if z == 0.0:
+        return -math.copysign(math.pi / 2, x) if x else 0.0
+    return -math.atan(x / z)
+
+
+def homography(pose: Pose2D, n: np.ndarray, d_pi: float, alpha_x: float,
+               alpha_y: float | None = None) -> np.ndarray:
+    """H of eq. 7 (planar motion, eq. 8-9), centred pixels, ``p_current ~ H p_target``, h22 = 1.
+
+    ``n`` (3,) is the unit normal of the plane ``n^T X = -d_pi`` in the target camera frame.
+    """
+    ay = alpha_x if alpha_y is None else alpha_y
+    K = np.diag([alpha_x, ay, 1.0])
+    Kinv = np.diag([1.0 / alpha_x, 1.0 / ay, 1.0])
+    R = R_w_c(pose.phi).T  # eq. 8: R maps target-frame directions into the current camera
+    c = np.array([pose.x, 0.0, pose.z])
+    H = K @ R @ (np.eye(3) + np.outer(c, np.asarray(n, float)) / d_pi) @ Kinv
+    return H / H[1, 1]
+
+
+def homography_elements(pose: Pose2D, d_over_nz: float, alpha_x: float) -> tuple[float, float]:
+    """(h13, h33) of eq. 9; they depend on the plane only through ``d_pi / n_z``."""
+    x, z, phi = pose
+    k = 1.0 / d_over_nz
+    h13 = alpha_x * (math.sin(phi) + (x * math.cos(phi) + z * math.sin(phi)) * k)
+    h33 = math.cos(phi) + (-x * math.sin(phi) + z * math.cos(phi)) * k
+    return h13, h33
+
+
+def fundamental(pose: Pose2D, alpha_x: float, alpha_y: float | None = None) -> np.ndarray:
+    """F with ``p_current^T F p_target = 0`` (centred pixels), Frobenius-normalised."""
+    ay = alpha_x if alpha_y is None else alpha_y
+    Kinv = np.diag([1.0 / alpha_x, 1.0 / ay, 1.0])
+    R = R_w_c(pose.phi).T
+    t = -R @ np.array([pose.x, 0.0, pose.z])  # X_c = R X_t + t
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    F = Kinv.T @ tx @ R @ Kinv
+    return F / np.linalg.norm(F)
+
+
+def psi_phi_from_homography(H: np.ndarray, alpha_x: float) -> tuple[float, float]:
+    """(psi, phi) from H under the assumption ``n_x = 0`` (plane facing the target camera).
+
+    With ``n_x = 0``, eq. 9 gives ``h11 = cos(phi)`` and ``h31 = -sin(phi) / alpha_x``, and
+    rotating ``(h13 / alpha_x - sin phi, h33 - cos phi)`` by ``phi`` gives ``(x, z) n_z / d_pi``,
+    whose ratio is ``x / z`` whatever the unknown scale. Used for psi(t) of eq. 10 when the
+    epipoles are not available.
+    """
+    H = np.asarray(H, float)
+    phi = math.atan2(-alpha_x * H[2, 0], H[0, 0])
+    c, s = math.cos(phi), math.sin(phi)
+    a = H[0, 2] / alpha_x - s
+    b = H[2, 2] - c
+    u = c * a - s * b  # x n_z / d_pi
+    w = s * a + c * b  # z n_z / d_pi
+    return psi_principal(u, w), phi

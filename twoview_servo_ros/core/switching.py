@@ -1,0 +1,251 @@
+"""Switching model-based control (section 5) and the selection policies for delta.
+
+``delta = 1`` selects the epipolar controller, ``delta = 0`` the homography controller.
+Degeneracies override any policy: an invalid model is never selected, the epipolar law is left
+near its singularity ``e_cx = 0`` (det L_F = 0), and the end of the motion is always homography
+(Prop. 6.3). With neither model valid the robot is stopped.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+from .controllers import (EPIPOLAR, HOMOGRAPHY, NO_MODEL, ControllerConfig, EpipolarController,
+                          HomographyController, Measurement)
+from .geometry_types import TwoViewGeometry
+from .models import psi_phi_from_homography
+
+POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homography')
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Settings of the delta selection (config/*.yaml, `policy` keys)."""
+
+    name: str = 'inliers'
+    inlier_margin: float = 0.25      # epipolar while F inliers >= (1 + margin) * H inliers
+    parallax_px: float = 3.0         # epipolar while off-plane parallax >= this
+    epipole_jump_px: float = 40.0    # latch homography once the epipoles jump more than this
+    schedule_s: tuple = ()           # switch times of the fixed schedule (Fig. 8)
+    schedule_start: int = EPIPOLAR
+    min_dwell_s: float = 1.0         # hysteresis between policy switches
+    final_homography_s: float = -1.0  # latch homography from this time (< 0: final_fraction T2)
+    final_fraction: float = 0.9
+    force_degeneracies: bool = True
+
+    def __post_init__(self) -> None:
+        if self.name not in POLICIES:
+            raise ValueError(f'policy {self.name!r} not in {POLICIES}')
+        for n in ('inlier_margin', 'parallax_px', 'epipole_jump_px', 'min_dwell_s'):
+            v = getattr(self, n)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f'{n} must be a non-negative number, got {v!r}')
+        if list(self.schedule_s) != sorted(self.schedule_s):
+            raise ValueError(f'schedule_s must be increasing, got {self.schedule_s!r}')
+
+
+@dataclass
+class ServoOutput:
+    """One control step: the command before saturation and the state for servo/state."""
+
+    v: float
+    w: float
+    delta: int
+    phase: str
+    converged: bool
+    t: float
+    measured: dict = field(default_factory=dict)
+    desired: dict = field(default_factory=dict)
+    reason: str = ''
+
+
+class SwitchingController:
+    """The two controllers of Table 1 combined by delta, continuous at every switch.
+
+    ``step(t, geometry)`` is the whole interface: the time on the servo clock (seconds, any
+    origin) and the estimated two-view geometry of the current frame.
+    """
+
+    def __init__(self, config: ControllerConfig, alpha_x: float,
+                 policy: PolicyConfig = PolicyConfig()):
+        if not (math.isfinite(alpha_x) and alpha_x > 0):
+            raise ValueError(f'alpha_x must be positive, got {alpha_x!r}')
+        self.cfg = config
+        self.policy = policy
+        self.alpha = alpha_x
+        self.reset()
+
+    def reset(self) -> None:
+        self.epi = EpipolarController(self.cfg, self.alpha)
+        self.hom = HomographyController(self.cfg, self.alpha)
+        self.delta = NO_MODEL
+        self.t0: Optional[float] = None
+        self.last_switch = -math.inf
+        self.latched_homography = False
+        self._in_singular = False
+        self.last_cmd = (0.0, 0.0)
+        self.converged = False
+        self._conv_since: Optional[float] = None
+        self.switch_times: list[float] = []
+
+    # ----------------------------------------------------------------- measurement of psi
+    def _psi(self, m: Measurement) -> float:
+        """psi(t) for eq. 10 from the images: target epipole if F is valid, else H (n_x = 0)."""
+        if m.f_valid:
+            return -math.atan(m.e_tx / self.alpha)
+        if m.h_valid:
+            return psi_phi_from_homography(m.H, self.alpha)[0]
+        return float('nan')
+
+    # ----------------------------------------------------------------- selection policy
+    def _policy_choice(self, tau: float, g: TwoViewGeometry, m: Measurement) -> int:
+        p = self.policy
+        if p.name == 'epipolar':
+            return EPIPOLAR
+        if p.name == 'homography':
+            return HOMOGRAPHY
+        if p.name == 'schedule':
+            n = sum(1 for ts in p.schedule_s if tau >= ts)
+            return p.schedule_start if n % 2 == 0 else 1 - p.schedule_start
+        if p.name == 'inliers':
+            return EPIPOLAR if g.f_inliers >= (1 + p.inlier_margin) * g.h_inliers else HOMOGRAPHY
+        if p.name == 'parallax':
+            return EPIPOLAR if g.parallax_px >= p.parallax_px else HOMOGRAPHY
+        # epipole_jump (the paper's real experiment): epipolar until the epipoles jump
+        if math.isfinite(g.epipole_jump_px) and g.epipole_jump_px > p.epipole_jump_px:
+            self.latched_homography = True
+        return HOMOGRAPHY if self.latched_homography else EPIPOLAR
+
+    def _select(self, tau: float, g: TwoViewGeometry, m: Measurement) -> tuple[int, str]:
+        p = self.policy
+        want = self._policy_choice(tau, g, m)
+        why = f'policy {p.name}'
+        if p.name in ('epipolar', 'homography'):  # one law alone: no switching at all
+            ok = m.f_valid if want == EPIPOLAR else m.h_valid
+            return (want, why) if ok else (NO_MODEL, f'{p.name} model invalid')
+        if p.force_degeneracies:
+            final_t = (p.final_homography_s if p.final_homography_s >= 0
+                       else p.final_fraction * self.cfg.T2)
+            if m.h_valid and tau >= final_t:
+                self.latched_homography = True
+            if self.latched_homography and m.h_valid:
+                return HOMOGRAPHY, 'end of motion: homography (Prop. 6.3)'
+            # hysteresis: enter at e_singular_px, leave at 3 e_singular_px
+            lim = self.cfg.e_singular_px * (3.0 if self._in_singular else 1.0)
+            self._in_singular = m.f_valid and abs(m.e_cx) < lim
+            if want == EPIPOLAR and self._in_singular and m.h_valid:
+                return HOMOGRAPHY, f'L_F near singular (|e_cx| < {lim:g} px)'
+        if want == EPIPOLAR and not m.f_valid:
+            want, why = (HOMOGRAPHY, 'F invalid') if m.h_valid else (NO_MODEL, 'no valid model')
+        elif want == HOMOGRAPHY and not m.h_valid:
+            want, why = (EPIPOLAR, 'H invalid') if m.f_valid else (NO_MODEL, 'no valid model')
+        # hysteresis only on the policy's own preference; degeneracies switch at once
+        if (why.startswith('policy') and self.delta in (EPIPOLAR, HOMOGRAPHY)
+                and want != self.delta and tau - self.last_switch < p.min_dwell_s
+                and p.name not in ('schedule',)):
+            cur_ok = m.f_valid if self.delta == EPIPOLAR else m.h_valid
+            if cur_ok:
+                return self.delta, 'dwell'
+        return want, why
+
+    # ----------------------------------------------------------------- the loop step
+    def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
+        m = Measurement.from_geometry(t, g)
+        psi = self._psi(m)
+        self.hom.update_psi(t, psi)
+        if self.t0 is None:
+            if not (m.f_valid or m.h_valid):
+                return self._stop(t, m, 'waiting for a valid model: ' + (g.reason or 'none'))
+            self.t0 = t
+        tau = t - self.t0
+        # start each controller at its first valid measurement; a late homography start
+        # (general scene) re-plans so that it still has time to finish
+        if m.f_valid and not self.epi.started:
+            self.epi.start(tau, m)
+        if m.h_valid and not self.hom.started:
+            self._start_homography(tau, m)
+        delta, why = self._select(tau, g, m)
+        if delta == NO_MODEL:
+            return self._stop(t, m, why + (': ' + g.reason if g.reason else ''))
+        if delta != self.delta:
+            new = self.epi if delta == EPIPOLAR else self.hom
+            if new is self.hom and self.hom.traj.t2 - tau < 0.5 * self.cfg.horizon_min_s:
+                self._start_homography(tau, m)
+            if self.delta in (EPIPOLAR, HOMOGRAPHY):
+                # the new law is aligned to the command in force, then fades its offset
+                new.align(tau, m, *self.last_cmd)
+                self.switch_times.append(t)
+            new.activate(tau)
+            self.delta = delta
+            self.last_switch = tau
+        active = self.epi if delta == EPIPOLAR else self.hom
+        v, w = active.compute(tau, m)
+        if not (math.isfinite(v) and math.isfinite(w)):
+            return self._stop(t, m, 'non-finite command from the active law')
+        # the inactive law follows the active command (feedback of section 5)
+        other = self.hom if delta == EPIPOLAR else self.epi
+        other_ok = m.h_valid if delta == EPIPOLAR else m.f_valid
+        if other.started and other_ok:
+            other.align(tau, m, v, w)
+        self._update_convergence(tau, m)
+        phase = self._phase(tau, active)
+        if self.converged:
+            v, w, phase = 0.0, 0.0, 'converged'
+        self.last_cmd = (v, w)
+        return ServoOutput(v, w, delta, phase, self.converged, t, self._measured(m),
+                           self._desired(tau, m), why)
+
+    def _start_homography(self, tau: float, m: Measurement) -> None:
+        c = self.cfg
+        remaining = c.T2 - tau
+        if remaining >= c.horizon_min_s:
+            self.hom.start(tau, m, T1=max(c.T1 - tau, 0.0) if tau < c.T1 else 0.0,
+                           T2=remaining)
+        else:
+            self.hom.start(tau, m, T1=0.0, T2=c.horizon_min_s)
+
+    def _update_convergence(self, tau: float, m: Measurement) -> None:
+        c = self.cfg
+        done = (self.delta == HOMOGRAPHY and m.h_valid and tau >= self.hom.traj.t2
+                and abs(m.h13) < c.converge_h13_px and abs(m.h33 - 1.0) < c.converge_h33)
+        if done:
+            if self._conv_since is None:
+                self._conv_since = tau
+            if tau - self._conv_since >= c.converge_hold_s:
+                self.converged = True
+        elif not self.converged:
+            self._conv_since = None
+
+    def _phase(self, tau: float, active) -> str:
+        tr = active.traj
+        if tr is None:
+            return 'idle'
+        if tr.has_pre_phase and tau <= tr.t1:
+            return 'pre_phase'
+        return 'main' if tau <= tr.t2 else 'final'
+
+    def _measured(self, m: Measurement) -> dict:
+        return {'e_cx': m.e_cx, 'e_tx': m.e_tx, 'h13': m.h13, 'h33': m.h33,
+                'psi': self.hom.psi}
+
+    def _desired(self, tau: float, m: Measurement) -> dict:
+        out = {'e_cx_d': math.nan, 'e_tx_d': math.nan, 'h13_d': math.nan, 'h33_d': math.nan}
+        if self.epi.started:
+            D, _ = self.epi.desired(tau, m)
+            out['e_cx_d'], out['e_tx_d'] = float(D[0]), float(D[1])
+        if self.hom.started:
+            D, _ = self.hom.desired(tau, m)
+            out['h13_d'], out['h33_d'] = float(D[0]), float(D[1])
+        return out
+
+    def _stop(self, t: float, m: Measurement, reason: str) -> ServoOutput:
+        self.last_cmd = (0.0, 0.0)
+        phase = 'converged' if self.converged else 'stopped'
+        return ServoOutput(0.0, 0.0, NO_MODEL, phase, self.converged, t, self._measured(m),
+                           {}, reason)
+
+
+def schedule_policy(times: Sequence[float], start: int = EPIPOLAR) -> PolicyConfig:
+    """Fixed switching schedule (Fig. 8) with degeneracy overrides still in force."""
+    return PolicyConfig(name='schedule', schedule_s=tuple(times), schedule_start=start)

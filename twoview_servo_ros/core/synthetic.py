@@ -1,0 +1,96 @@
+"""Synthetic closed loop of the paper's section 7.1: 3D points, a 640x480 virtual camera,
+unicycle kinematics (eq. 2), F and H ESTIMATED from noisy correspondences, the controller.
+
+The controller sees only the projected points, the assumed intrinsics and its gains; the true
+pose is used for projection and for evaluation.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .camera import PinholeCamera
+from .controllers import ControllerConfig
+from .estimation import EstimatorConfig, TwoViewEstimator
+from .frames import Pose2D, unicycle_step
+from .metrics import RunResult, summarise
+from .p3dx import VelocityLimits, saturate
+from .switching import PolicyConfig, SwitchingController
+
+SCENES = ('general', 'planar', 'mixed')
+PLANE_Z = 8.0  # the dominant plane of the synthetic scenes: z = 8 m, facing the target
+
+
+def make_scene(kind: str, seed: int = 0, n_points: int = 150, n_plane: int = 150
+               ) -> np.ndarray:
+    """Points (N, 3) of the paper frame (y down): 'general', 'planar' or 'mixed'.
+
+    The cloud fills a volume in front of the target that all the paper's starts see; the
+    plane is ``z = PLANE_Z`` (``n = (0, 0, -1)``, ``d_pi = PLANE_Z``, so ``d_pi / n_z < 0``).
+    """
+    if kind not in SCENES:
+        raise ValueError(f'scene {kind!r} not in {SCENES}')
+    rng = np.random.default_rng(seed)
+    parts = []
+    if kind in ('general', 'mixed'):
+        n = n_points if kind == 'mixed' else n_points + n_plane
+        parts.append(np.column_stack([rng.uniform(-7, 7, n), rng.uniform(-2.5, 1.5, n),
+                                      rng.uniform(1.0, 14.0, n)]))
+    if kind in ('planar', 'mixed'):
+        n = n_plane if kind == 'mixed' else n_points + n_plane
+        parts.append(np.column_stack([rng.uniform(-9, 9, n), rng.uniform(-3, 1.5, n),
+                                      np.full(n, PLANE_Z)]))
+    return np.concatenate(parts)
+
+
+@dataclass
+class SynthConfig:
+    start: Pose2D = Pose2D(-2.0, -10.0, math.radians(-20.0))
+    scene: str = 'mixed'
+    noise_px: float = 0.0
+    seed: int = 0
+    duration: float = 120.0
+    dt: float = 0.1
+    focal_scale: float = 1.0          # TRUE camera focal length / assumed
+    principal_offset_px: float = 0.0  # TRUE principal point x shift, px
+    camera: PinholeCamera = field(default_factory=lambda: PinholeCamera.from_fov(60.0))
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    limits: VelocityLimits = field(default_factory=VelocityLimits)
+    stop_on_converged: bool = True
+
+
+def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunResult:
+    """Run the closed loop; returns the time series and the ground-truth evaluation."""
+    rng = np.random.default_rng(cfg.seed + 1000)
+    pts = make_scene(cfg.scene, cfg.seed) if points is None else points
+    assumed = cfg.camera
+    true_cam = assumed.perturbed(cfg.focal_scale, cfg.principal_offset_px)
+    # target image: taken once at the goal, with its own noise
+    tgt_px, tgt_vis = true_cam.project(pts, Pose2D(0.0, 0.0, 0.0), noise_px=cfg.noise_px,
+                                       rng=rng)
+    estimator = TwoViewEstimator(assumed, cfg.estimator)
+    ctrl = SwitchingController(cfg.controller, assumed.alpha_x, cfg.policy)
+    pose = cfg.start
+    v = w = 0.0
+    rows = []
+    n_steps = int(round(cfg.duration / cfg.dt))
+    for k in range(n_steps + 1):
+        t = k * cfg.dt
+        cur_px, cur_vis = true_cam.project(pts, pose, noise_px=cfg.noise_px, rng=rng)
+        both = tgt_vis & cur_vis
+        g = estimator(cur_px[both], tgt_px[both], stamp=t)
+        out = ctrl.step(t, g)
+        v, w = saturate(out.v, out.w, v, w, cfg.dt, cfg.limits)
+        rows.append({'t': t, 'x': pose.x, 'z': pose.z, 'phi': pose.phi, 'v': v, 'w': w,
+                     'v_raw': out.v, 'w_raw': out.w, 'delta': out.delta, 'phase': out.phase,
+                     'n_matches': g.n_matches, 'f_inliers': g.f_inliers,
+                     'h_inliers': g.h_inliers, **out.measured, **out.desired})
+        if out.converged and cfg.stop_on_converged:
+            break
+        pose = unicycle_step(pose, v, w, cfg.dt)
+    return summarise(rows, cfg.start, ctrl.converged, ctrl.switch_times)
