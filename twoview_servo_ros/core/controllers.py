@@ -40,8 +40,8 @@ class ControllerConfig:
 
     T1: float = 40.0
     T2: float = 80.0
-    k_c: float = 0.2
-    k_t: float = 0.2
+    k_c: float = 0.5
+    k_t: float = 0.5
     k_13: float = 0.2
     k_33: float = 0.2
     rho: float = 10.0

@@ -8,7 +8,7 @@ times ``t0 <= t1 <= t2``; ``t1 == t0`` means the pre-phase was skipped.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 def cosine_decay(t: float, t_a: float, t_b: float, y_a: float, y_b: float
@@ -94,12 +94,13 @@ class HomographyTrajectory:
     h13_T1_ratio: float = -2.0 / 3.0
     psi_T1: float = float('nan')
     psi_min: float = math.radians(0.5)
+    psi_gain_px: float = 0.0  # c alpha_x of eq. 10 when psi(T1) is too small (0: cosine)
 
     @classmethod
     def plan(cls, t0: float, h13_0: float, h33_0: float, psi0: float, T1: float, T2: float,
              pre_phase: bool = True, h13_T1_ratio: float = -2.0 / 3.0,
              psi_min: float = math.radians(0.5), goal: str = 'psi', psi_gain: float = 2.0,
-             alpha_x: float = 1.0) -> 'HomographyTrajectory':
+             alpha_x: float = 1.0, fallback_psi_gain: bool = False) -> 'HomographyTrajectory':
         """Plan from the first measurement.
 
         Under eq. 10 the ratio ``c = h13 / (alpha_x psi)`` stays at its value at T1, and for
@@ -121,7 +122,8 @@ class HomographyTrajectory:
         use_pre = use_pre and pre_phase and T1 > 0
         t1 = t0 + T1 if use_pre else t0
         return cls(t0, t1, max(t0 + T2, t1 + 1e-3), h13_0, h33_0, ratio,
-                   psi0 if not use_pre else float('nan'), psi_min)
+                   psi0 if not use_pre else float('nan'), psi_min,
+                   psi_gain * alpha_x if goal == 'psi' and fallback_psi_gain else 0.0)
 
     @property
     def has_pre_phase(self) -> bool:
@@ -133,8 +135,7 @@ class HomographyTrajectory:
 
     def with_psi_T1(self, psi_T1: float) -> 'HomographyTrajectory':
         """The trajectory with psi(T1), measured when the pre-phase ends, recorded."""
-        return HomographyTrajectory(self.t0, self.t1, self.t2, self.h13_0, self.h33_0,
-                                    self.h13_T1_ratio, psi_T1, self.psi_min)
+        return replace(self, psi_T1=psi_T1)
 
     @property
     def needs_psi_T1(self) -> bool:
@@ -150,8 +151,15 @@ class HomographyTrajectory:
         if t >= self.t2:
             return (0.0, 1.0), (0.0, 0.0)
         psi1 = self.psi_T1
-        if math.isfinite(psi1) and abs(psi1) >= self.psi_min and math.isfinite(psi):
-            g = self.h13_T1 / psi1
-            return (g * psi, h33), (g * psi_dot, dh33)
+        if math.isfinite(psi):
+            if math.isfinite(psi1) and abs(psi1) >= self.psi_min:
+                g = self.h13_T1 / psi1
+            elif self.psi_gain_px > 0:
+                # psi(T1) too small for the ratio of eq. 10: use the gain it should give
+                g = self.psi_gain_px
+            else:
+                g = math.nan
+            if math.isfinite(g):
+                return (g * psi, h33), (g * psi_dot, dh33)
         h13, dh13 = cosine_decay(t, self.t1, self.t2, self.h13_T1, 0.0)
         return (h13, h33), (dh13, dh33)
