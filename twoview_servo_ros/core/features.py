@@ -30,7 +30,7 @@ _MONO = ('luma', 'green', 'mean')
 
 
 def available_detectors() -> tuple[str, ...]:
-    """The detector names this OpenCV build offers, e.g. ``('orb', 'sift')``."""
+    """Return the detector names this OpenCV build offers, e.g. ``('orb', 'sift')``."""
     return tuple(name for name, fn in _FACTORIES.items() if hasattr(cv2, fn))
 
 
@@ -104,7 +104,7 @@ class MatcherConfig:
 
     @property
     def binary(self) -> bool:
-        """True when the descriptors are binary (Hamming distance)."""
+        """Whether the descriptors are binary, compared by Hamming distance."""
         return self.detector in ('orb', 'brisk', 'akaze')
 
 
@@ -134,7 +134,7 @@ class Matches:
 
 
 def to_grey(image: np.ndarray, rgb: bool = True, mono: str = 'luma') -> np.ndarray:
-    """An 8-bit grey image (H, W) from (H, W) / (H, W, 1) mono or (H, W, 3|4) colour.
+    """Convert (H, W) / (H, W, 1) mono or (H, W, 3|4) colour to an 8-bit grey (H, W).
 
     ``rgb`` says the channel order of colour input (False: BGR, as cv2.imread returns it);
     a fourth (alpha) channel is ignored. uint16 input is scaled to 8 bits.
@@ -221,7 +221,7 @@ class FeatureMatcher:
         return pts, desc
 
     def _select(self, kps: list, shape: tuple[int, ...]) -> list:
-        """The strongest ``n_features`` keypoints, spread over the grid; deterministic order."""
+        """Keep the strongest ``n_features`` keypoints, spread over the grid, in a fixed order."""
         c = self.config
         if not kps:
             return []
@@ -287,7 +287,7 @@ class FeatureMatcher:
 
     def _ratio_matches(self, desc_cur: np.ndarray, desc_tgt: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Current index, target index, distance and ratio of the matches passing the test."""
+        """Return current index, target index, distance and ratio of the matches that pass."""
         knn = self._bf.knnMatch(desc_cur, desc_tgt, k=2)
         rows = [(p[0].queryIdx, p[0].trainIdx, p[0].distance, p[1].distance)
                 for p in knn if len(p) == 2]

@@ -1,0 +1,1 @@
+"""Thin rclpy nodes and the message conversions at the boundary (``conversions``)."""
