@@ -92,7 +92,9 @@ class SwitchingController:
     # ----------------------------------------------------------------- measurement of psi
     def _psi(self, m: Measurement) -> float:
         """psi(t) for eq. 10 from the images: target epipole if F is valid, else H (n_x = 0)."""
-        if m.f_valid:
+        # near the end the epipoles are ill-conditioned (short baseline): once the
+        # homography is latched, psi comes from H alone so its source does not flicker
+        if m.f_valid and not (self.latched_homography and m.h_valid):
             return -math.atan(m.e_tx / self.alpha)
         if m.h_valid:
             return psi_phi_from_homography(m.H, self.alpha)[0]

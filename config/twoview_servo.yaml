@@ -1,0 +1,85 @@
+# Parameters of the whole pipeline (ROS 2 params file).
+# Load with: ros2 run twoview_servo_ros <node> --ros-args --params-file config/twoview_servo.yaml
+# The non-ROS tools read the same file: twoview-servo synth --params config/twoview_servo.yaml
+/**:
+  ros__parameters:
+    controller:
+      T1: 40.0              # s, end of the pre-phase (eq. 6, 12)
+      T2: 80.0              # s, the outputs reach their final values (eq. 4, 5, 10, 11)
+      k_c: 0.5              # 1/s, gain on e_cx (Table 1)
+      k_t: 0.5              # 1/s, gain on e_tx
+      k_13: 0.2             # 1/s, gain on h13
+      k_33: 0.2             # 1/s, gain on h33
+      rho: 10.0             # m, magnitude of the constant replacing the distance (Table 1)
+      d_over_nz: -8.0       # m, the constant d_pi / n_z (negative: plane ahead of the target)
+      epipolar_increment: 0.1
+      h13_goal: psi         # 'paper' (-2/3 h13(0)) or 'psi' (h13 = gain alpha psi at T1)
+      h13_psi_gain: 2.0
+      pre_phase: true
+      blend_s: 8.0          # s, fade-out of the continuity offset after a switch
+      horizon_min_s: 20.0   # s, least time left to the homography when it starts late
+      e_singular_px: 2.0    # px, |e_cx| under which L_F counts as singular
+      converge_h13_px: 1.0
+      converge_h33: 0.002
+      converge_hold_s: 2.0
+    policy:
+      name: inliers         # inliers | parallax | epipole_jump | schedule | epipolar | homography
+      inlier_margin: 0.25
+      parallax_px: 3.0
+      epipole_jump_px: 40.0
+      min_dwell_s: 1.0
+      final_fraction: 0.9   # homography from final_fraction * T2 on (Prop. 6.3)
+    estimator:
+      f_method: magsac      # planar | magsac | ransac | lmeds | usac_default | usac_accurate
+      f_threshold_px: 1.5
+      h_method: magsac
+      h_threshold_px: 2.5
+      min_matches: 12
+      min_inliers: 10
+      planar_ratio: 0.95
+      seed: 0
+    matcher:
+      detector: orb         # see core.features.available_detectors()
+      n_features: 1000
+      ratio: 0.8            # Lowe's ratio test
+      cross_check: true
+      max_matches: 0        # 0: keep all
+      grid_rows: 1
+      grid_cols: 1
+      min_target_features: 8
+
+# Per-node settings (the nodes of twoview_servo_ros.nodes).
+/p3dx_sim:
+  ros__parameters:
+    scene: mixed            # planar | general | mixed
+    seed: 0
+    camera_rate_hz: 10.0
+    physics_hz: 240.0
+    camera:
+      width: 640
+      height: 480
+      hfov_deg: 60.0
+    start_x: 1.0            # m, paper frame (the paper's real-robot start)
+    start_z: -3.0
+    start_phi_deg: 0.0
+    lockstep: false
+    lockstep_timeout_s: 2.0
+/feature_matcher:
+  ros__parameters:
+    target_image_path: ''   # empty: target/image topic or the capture_target service
+/model_estimator:
+  ros__parameters:
+    camera:                 # fallback intrinsics until camera/camera_info arrives
+      alpha_x: 554.2562584220407
+      alpha_y: 554.2562584220407
+      cx: 320.0
+      cy: 239.0
+      width: 640
+      height: 480
+/switching_controller:
+  ros__parameters:
+    camera:
+      alpha_x: 554.2562584220407
+    use_stamped: false
+    autostart: false
+    watchdog_timeout_s: 0.5
