@@ -1,0 +1,200 @@
+"""Controllers, switching and the synthetic closed loop (paper section 7.1)."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from twoview_servo_ros.core.controllers import (ControllerConfig, EpipolarController,
+                                                HomographyController, Measurement)
+from twoview_servo_ros.core.frames import Pose2D
+from twoview_servo_ros.core.geometry_types import TwoViewGeometry
+from twoview_servo_ros.core.models import epipoles, homography
+from twoview_servo_ros.core.p3dx import VelocityLimits, saturate
+from twoview_servo_ros.core.switching import (HOMOGRAPHY, NO_MODEL, PolicyConfig,
+                                              SwitchingController, schedule_policy)
+from twoview_servo_ros.core.synthetic import SynthConfig, run_synthetic
+from twoview_servo_ros.core.trajectories import (EpipolarTrajectory, HomographyTrajectory,
+                                                 epipolar_pre_phase_needed)
+
+A = 554.26
+
+
+def P(x, z, deg):
+    return Pose2D(x, z, math.radians(deg))
+
+
+def _fd(traj, t, **kw):
+    h = 1e-5
+    (a1, b1), _ = traj(t + h, **kw)
+    (a0, b0), _ = traj(t - h, **kw)
+    return (a1 - a0) / (2 * h), (b1 - b0) / (2 * h)
+
+
+@pytest.mark.parametrize('t', [0.5, 5.0, 19.0, 33.0, 41.0, 60.0, 79.0])
+def test_epipolar_trajectory_derivatives(t):
+    tr = EpipolarTrajectory.plan(0.0, -100.0, -150.0, 40.0, 80.0)
+    assert tr.has_pre_phase
+    _, d = tr(t)
+    fd = _fd(tr, t)
+    assert d[0] == pytest.approx(fd[0], rel=1e-4, abs=1e-6)
+    assert d[1] == pytest.approx(fd[1], rel=1e-4, abs=1e-6)
+
+
+def test_epipolar_trajectory_boundaries():
+    tr = EpipolarTrajectory.plan(0.0, -100.0, -150.0, 40.0, 80.0)
+    (ecx, etx), _ = tr(0.0)
+    assert (ecx, etx) == pytest.approx((-100.0, -150.0))
+    (ecx, etx), _ = tr(20.0)
+    assert etx == pytest.approx(1.1 * -150.0)       # e_tx^d(T1/2): the 10 % increment
+    (ecx, etx), _ = tr(40.0)
+    assert ecx == pytest.approx(75.0) and etx == pytest.approx(-150.0)  # -e_tx(0)/2
+    assert tr(80.0)[0] == (0.0, 0.0) and tr(200.0)[0] == (0.0, 0.0)
+    assert not epipolar_pre_phase_needed(-80.0, 110.0)   # skip: T1 = 0
+    assert not EpipolarTrajectory.plan(0.0, -80.0, 110.0, 40.0, 80.0).has_pre_phase
+
+
+def test_homography_trajectory_eq10_to_12():
+    tr = HomographyTrajectory.plan(0.0, -200.0, 2.5, 0.3, 40.0, 80.0, goal='paper')
+    assert tr.has_pre_phase                       # h13 and psi disagree in sign
+    (h13, h33), _ = tr(40.0)
+    assert h13 == pytest.approx(200.0 * 2 / 3)    # -2/3 h13(0), eq. 12
+    assert h33 == pytest.approx((2.5 + 1) / 2)    # eq. 11 at T2 / 2
+    tr = tr.with_psi_T1(0.25)
+    (h13, _), (dh13, _) = tr(50.0, psi=0.125, psi_dot=-0.01)
+    assert h13 == pytest.approx(200.0 * 2 / 3 * 0.5)    # h13(T1) psi / psi(T1), eq. 10
+    assert dh13 == pytest.approx(200.0 * 2 / 3 * -0.01 / 0.25)
+    assert tr(80.0, psi=0.1)[0] == (0.0, 1.0)
+    _, d = tr(20.0)
+    fd = _fd(tr, 20.0)
+    assert d == pytest.approx(fd, rel=1e-4, abs=1e-7)
+
+
+def _meas(pose, t=0.0, d=8.0):
+    e = epipoles(pose, A)
+    H = homography(pose, np.array([0, 0, -1.0]), d, A)
+    return Measurement(t, e[0], e[1], H[0, 2], H[2, 2], H, True, True)
+
+
+@settings(max_examples=80, deadline=None)
+@given(x=st.floats(-3, 3), z=st.floats(-15, -2), phi=st.floats(-0.3, 0.3),
+       v=st.floats(-0.5, 0.5), w=st.floats(-0.3, 0.3))
+def test_alignment_reproduces_the_active_command(x, z, phi, v, w):
+    """Section 5: the inactive law, aligned, commands exactly the active velocities."""
+    cfg = ControllerConfig()
+    m = _meas(Pose2D(x, z, phi))
+    for ctrl in (EpipolarController(cfg, A), HomographyController(cfg, A)):
+        if isinstance(ctrl, HomographyController):
+            ctrl.update_psi(0.0, -math.atan(m.e_tx / A))
+        ctrl.start(0.0, m)
+        if isinstance(ctrl, EpipolarController) and abs(math.sin(math.atan(m.e_cx / A))) < 0.1:
+            continue  # damped region: L_F^-1 is not invertible at e_cx = 0 exactly
+        ctrl.align(3.0, m, v, w)
+        ctrl.activate(3.0)
+        vv, ww = ctrl.compute(3.0, m)
+        assert vv == pytest.approx(v, abs=1e-9) and ww == pytest.approx(w, abs=1e-9)
+
+
+def test_linearisation_inverts_table1():
+    m = _meas(P(-2, -10, -20))
+    cfg = ControllerConfig()
+    for ctrl in (EpipolarController(cfg, A), HomographyController(cfg, A)):
+        np.testing.assert_allclose(ctrl.L(m) @ ctrl.Linv(m), np.eye(2), atol=1e-9)
+
+
+def test_controller_never_raises_on_garbage():
+    ctrl = SwitchingController(ControllerConfig(), A)
+    bad = [TwoViewGeometry(stamp=0.0, n_matches=0, reason='too few matches: 0 < 12'),
+           TwoViewGeometry(stamp=0.1, n_matches=50, e_cx=math.nan, e_tx=1.0, f_valid=True),
+           TwoViewGeometry(stamp=0.2, n_matches=50, H=np.full((3, 3), np.inf), h_valid=True),
+           TwoViewGeometry(stamp=0.3, n_matches=50, H=-np.eye(3), h_valid=True)]
+    for k, g in enumerate(bad):
+        out = ctrl.step(0.1 * k, g)
+        assert (out.v, out.w) == (0.0, 0.0) and out.delta == NO_MODEL and out.reason
+
+
+@pytest.mark.parametrize('bad', [{'T1': 90.0}, {'k_c': 0.0}, {'rho': -1.0},
+                                 {'d_over_nz': 8.0}, {'T2': math.nan}, {'h13_psi_gain': 0.5}])
+def test_controller_config_rejects(bad):
+    with pytest.raises(ValueError):
+        ControllerConfig(**bad)
+
+
+@settings(max_examples=300, deadline=None)
+@given(v=st.floats(allow_nan=True, allow_infinity=True), w=st.floats(allow_nan=True,
+       allow_infinity=True), pv=st.floats(-1.2, 1.2), pw=st.floats(-5.2, 5.2),
+       dt=st.floats(0.0, 1.0))
+def test_saturation_bounds_speed_and_acceleration(v, w, pv, pw, dt):
+    lim = VelocityLimits()
+    sv, sw = saturate(v, w, pv, pw, dt, lim)
+    assert math.isfinite(sv) and math.isfinite(sw)
+    assert abs(sv) <= lim.v_max and abs(sw) <= lim.w_max
+    if dt > 0:
+        assert abs(sv - pv) <= lim.a_max * dt + 1e-12
+        assert abs(sw - pw) <= lim.alpha_max * dt + 1e-12
+
+
+# ------------------------------------------------------------------ closed loop (section 7.1)
+def _run(start, **kw):
+    return run_synthetic(SynthConfig(start=P(*start), **kw)).summary
+
+
+@pytest.mark.parametrize('start', [(-2, -10, -20), (-8, -20, -10), (1, -3, 0)])
+def test_switching_mixed_noise_free(start):
+    s = _run(start, scene='mixed')
+    e = s['final_error']
+    assert s['converged']
+    assert e['position_m'] <= 0.01 and e['phi_deg'] <= 0.2, e
+
+
+def test_planar_scene_is_homography_throughout():
+    r = run_synthetic(SynthConfig(start=P(-2, -10, -20), scene='planar'))
+    assert set(r.series('delta').astype(int)) == {HOMOGRAPHY}
+    e = r.summary['final_error']
+    assert r.summary['converged'] and e['position_m'] <= 0.01 and e['phi_deg'] <= 0.2
+
+
+def test_general_scene_epipolar_then_homography():
+    r = run_synthetic(SynthConfig(start=P(-2, -10, -20), scene='general'))
+    d = r.series('delta').astype(int)
+    assert d[0] == 1 and d[-1] == 0
+    e = r.summary['final_error']
+    assert r.summary['converged'] and e['position_m'] <= 0.06 and e['phi_deg'] <= 0.3
+
+
+def test_fixed_schedule_switches_are_continuous():
+    r = run_synthetic(SynthConfig(start=P(-2, -10, -20), scene='mixed',
+                                  policy=schedule_policy([10.0, 20.0, 35.0, 50.0])))
+    s = r.summary
+    assert len(s['switch_times_s']) >= 4
+    peak_v = np.abs(r.series('v_raw')).max()
+    peak_w = np.abs(r.series('w_raw')).max()
+    assert s['max_velocity_jump_at_switch']['v_mps'] <= 0.01 * peak_v
+    assert s['max_velocity_jump_at_switch']['w_radps'] <= 0.01 * peak_w
+    assert s['converged']
+
+
+@pytest.mark.parametrize('kw', [{'focal_scale': 0.75}, {'focal_scale': 1.25},
+                                {'principal_offset_px': 5.0}])
+def test_calibration_errors_still_converge(kw):
+    s = _run((-2, -10, -20), scene='mixed', **kw)
+    assert s['converged'] and s['final_error']['position_m'] <= 0.2
+
+
+@pytest.mark.parametrize('rho', [0.1, 50.0])
+def test_rho_changes_only_the_pace(rho):
+    s = _run((-2, -10, -20), scene='mixed', duration=200.0,
+             controller=ControllerConfig(rho=rho))
+    assert s['converged'] and s['final_error']['position_m'] <= 0.06
+
+
+def test_same_seed_same_run():
+    a = _run((1, -3, 0), scene='mixed', noise_px=1.0, seed=4, duration=20.0)
+    b = _run((1, -3, 0), scene='mixed', noise_px=1.0, seed=4, duration=20.0)
+    assert a == b
+
+
+def test_degenerate_scene_stops_the_robot():
+    pts = np.column_stack([np.linspace(-3, 3, 30), np.zeros(30), np.full(30, 8.0)])
+    s = run_synthetic(SynthConfig(start=P(1, -3, 0), duration=5.0), points=pts).summary
+    assert s['path_length_m'] == 0.0 and not s['converged']
