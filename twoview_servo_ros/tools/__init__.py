@@ -1,0 +1,1 @@
+"""Tools: experiments, plots, benchmarks and probes built on the core and the simulator."""
