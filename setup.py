@@ -49,7 +49,7 @@ setup(
             'flake8',
         ],
     },
-    zip_safe=True,
+    zip_safe=False,
     maintainer='twoview_servo_ros maintainers',
     maintainer_email='maintainers@twoview-servo.invalid',
     description='Switching epipolar/homography visual control of a nonholonomic robot.',

@@ -48,7 +48,9 @@
       grid_cols: 1
       min_target_features: 8
 
-# Per-node settings (the nodes of twoview_servo_ros.nodes).
+# Per-node settings (the nodes of twoview_servo_ros.nodes). A node section beats a plain
+# `-p name:=value` on the command line (that is a /** value); override these with
+# `-p p3dx_sim:name:=value`, as `twoview-servo sim` does.
 /p3dx_sim:
   ros__parameters:
     scene: mixed            # planar | general | mixed

@@ -16,27 +16,12 @@ import numpy as np
 
 from .core.frames import Pose2D
 from .core.metrics import success
-from .core.params import configs_from_flat, load_params_file
+from .core.params import configs_from_flat, default_params_path, load_params_file
 from .core.switching import PolicyConfig
 
 PAPER_STARTS = ((-2.0, -10.0, -20.0), (-8.0, -20.0, -10.0), (5.0, -15.0, 5.0))
 REAL_START = (1.0, -3.0, 0.0)
 CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
-
-
-def default_params_path() -> Optional[Path]:
-    """The package's params file: the source tree's config/, else the installed share/."""
-    here = Path(__file__).resolve().parent
-    for cand in (here.parent / 'config' / 'twoview_servo.yaml',
-                 here / 'config' / 'twoview_servo.yaml'):
-        if cand.is_file():
-            return cand
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        p = Path(get_package_share_directory('twoview_servo_ros')) / 'config'
-        return p / 'twoview_servo.yaml'
-    except Exception:  # noqa: BLE001 - ament index absent outside a ROS install
-        return None
 
 
 def load_configs(path: Optional[str]) -> dict:

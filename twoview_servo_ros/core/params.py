@@ -41,6 +41,21 @@ RANGES: dict[str, tuple[float, float]] = {
     'estimator.planar_ratio': (0.01, 1.0), 'estimator.seed': (0, 2**31 - 1),
 }
 
+PARAMS_FILE = 'twoview_servo.yaml'
+
+
+def default_params_path() -> Path | None:
+    """config/twoview_servo.yaml of the source tree, else of the installed share/ directory."""
+    src = Path(__file__).resolve().parents[2] / 'config' / PARAMS_FILE
+    if src.is_file():
+        return src
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory('twoview_servo_ros')) / 'config' / PARAMS_FILE
+    except Exception:  # noqa: BLE001 - no ament index outside a ROS install
+        return None
+
+
 SECTIONS = {'controller': ControllerConfig, 'policy': PolicyConfig,
             'estimator': EstimatorConfig}
 

@@ -1,0 +1,262 @@
+"""``switching_controller``: two-view geometry -> cmd_vel, by the switching law of section 5.
+
+Inputs (the honesty rule): ``two_view/geometry`` and ``camera/camera_info`` (for alpha_x only,
+the ``camera.alpha_x`` parameter until it arrives). Never odom or any ground truth.
+Outputs: ``cmd_vel`` (Twist, or TwistStamped when ``use_stamped``) and ``servo/state``
+(``layouts`` servo-state layout v1), one of each per geometry message.
+
+- Servo time is the geometry's source stamp (the image stamp, seconds), so a lockstep
+  simulation is deterministic; ``t_servo`` in servo/state is that time minus the stamp of the
+  first valid geometry after ``start``.
+- Saturation (``core.p3dx.saturate``) bounds speed and acceleration over dt = the time
+  between the source stamps of consecutive commands, which is the node clock's dt under
+  ``use_sim_time`` in lockstep. The node clock itself is not used: rclpy takes /clock
+  best-effort, and one late or lost tick would change dt and so the trajectory. After a
+  watchdog or stop zero the next command ramps from zero over one frame's dt.
+- Idle until the ``start`` service (std_srvs/Trigger) or ``autostart``; ``stop`` halts. While
+  idle or stopped every geometry is answered with a zero command.
+- Converged: zero velocity and one "converged" log line.
+- Watchdog: no geometry for ``watchdog_timeout_s`` (node clock) -> zero velocity, a warning
+  and the diagnostics state say why. When geometry returns the servo resumes ON THE SERVO
+  CLOCK: the desired trajectories are functions of the image stamps, so the time spent
+  without images is not replayed; the trajectories simply continue from the new stamp.
+- ``destroy_node`` publishes a zero velocity before the publishers go away.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Optional
+
+from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo
+from std_msgs.msg import Float64MultiArray, Header
+from std_srvs.srv import Trigger
+
+from ..core import params
+from ..core.p3dx import VelocityLimits, saturate
+from ..core.switching import SwitchingController
+from . import conversions as conv
+from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
+                     run_node, steady_clock)
+
+LOG_THROTTLE_S = 2.0
+# ServoOutput.phase -> layouts.SERVO_PHASES
+PHASES = {'idle': 'idle', 'pre_phase': 'pre', 'main': 'tracking', 'final': 'final',
+          'converged': 'final', 'stopped': 'stopped'}
+_LIMITS = VelocityLimits()
+
+
+class ControllerNode(Node):
+    """Thin shell over ``core.switching.SwitchingController``."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('switching_controller', **kwargs)
+        self.params = SectionParams(self, ['controller', 'policy'], on_change=self._on_params)
+        self.alpha_x = float(declare_with_descriptor(
+            self, 'camera.alpha_x', 500.0,
+            'fallback focal length (px) used until camera/camera_info is received',
+            (1.0, 1e5)))
+        self.use_stamped = bool(declare_with_descriptor(
+            self, 'use_stamped', False, 'publish cmd_vel as TwistStamped instead of Twist'))
+        self.autostart = bool(declare_with_descriptor(
+            self, 'autostart', False, 'start servoing without waiting for the start service'))
+        self.watchdog_timeout_s = float(declare_with_descriptor(
+            self, 'watchdog_timeout_s', 0.5,
+            'seconds (node clock) without geometry before the robot is stopped', (0.01, 60.0)))
+        lim = {}
+        for name in ('v_max', 'w_max', 'a_max', 'alpha_max'):
+            lim[name] = float(declare_with_descriptor(
+                self, f'limits.{name}', float(getattr(_LIMITS, name)),
+                f'VelocityLimits.{name} applied by p3dx.saturate (SI units)', (1e-3, 100.0)))
+        self.limits = VelocityLimits(**lim)
+        self.alpha_from_info = False
+        self.diag = Diagnostics(self)
+        self.ctrl = self._make_controller()
+        self.started = False
+        self.converged_logged = False
+        self.prev_cmd = (0.0, 0.0)
+        self.prev_cmd_time: Optional[int] = None  # node clock, ns (for the watchdog)
+        self.prev_stamp: Optional[float] = None  # source stamp of the last command (servo dt)
+        self.frame_dt = 0.1  # s, the last positive stamp difference: dt after a gap
+        self.last_geometry_time: Optional[int] = None
+        self.stale = False
+
+        self.cmd_pub = self.create_publisher(TwistStamped if self.use_stamped else Twist,
+                                             'cmd_vel', 10)
+        self.state_pub = self.create_publisher(Float64MultiArray, 'servo/state', 10)
+        self.create_subscription(Float64MultiArray, 'two_view/geometry', self._on_geometry,
+                                 latest_only_qos())
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info,
+                                 latest_only_qos())
+        self.create_service(Trigger, 'start', self._on_start)
+        self.create_service(Trigger, 'stop', self._on_stop)
+        period = max(self.watchdog_timeout_s / 5.0, 0.01)
+        self.create_timer(period, self._watchdog)  # node clock: sim time under use_sim_time
+        self.create_timer(1.0, self._publish_diag_values, clock=steady_clock())
+        if self.autostart:
+            self._start()
+        else:
+            self.diag.set_state(Diagnostics.OK, 'idle: waiting for the start service')
+
+    # -- configuration ----------------------------------------------------------------------
+    def _make_controller(self, flat: Optional[dict] = None) -> SwitchingController:
+        cfg = (params.configs_from_flat(flat) if flat is not None
+               else self.params.configs())
+        return SwitchingController(cfg['controller'], self.alpha_x, cfg['policy'])
+
+    def _on_params(self, flat: dict) -> None:
+        # a new gain set restarts the servo (the trajectories were planned with the old one)
+        self.ctrl = self._make_controller(flat)
+        self.get_logger().info('parameters changed: controller rebuilt')
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        try:
+            alpha = conv.camera_info_to_camera(msg).alpha_x
+        except ValueError as exc:
+            self.diag.count('rejected_camera_info')
+            self.get_logger().error(f'camera_info rejected: {exc}',
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        if alpha != self.alpha_x or not self.alpha_from_info:
+            self.alpha_x, self.alpha_from_info = alpha, True
+            self.get_logger().info(f'alpha_x = {alpha:.3f} px from camera_info')
+            if not self.started:  # never change the gains of a running servo
+                self.ctrl = self._make_controller()
+
+    # -- services ----------------------------------------------------------------------------
+    def _start(self) -> None:
+        self.ctrl = self._make_controller()
+        self.started = True
+        self.converged_logged = False
+        # prev_cmd / prev_cmd_time stay those of the last command published (the zeros that
+        # answered the frames before the start), so the first dt is one frame, as all others
+        self.diag.set_state(Diagnostics.OK, 'servoing')
+        self.get_logger().info('servo started')
+
+    def _on_start(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        self._start()
+        response.success, response.message = True, 'servo started'
+        return response
+
+    def _on_stop(self, request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        self.started = False
+        self.publish_zero()
+        self.diag.set_state(Diagnostics.OK, 'stopped by the stop service')
+        self.get_logger().info('servo stopped')
+        response.success, response.message = True, 'servo stopped'
+        return response
+
+    # -- output ------------------------------------------------------------------------------
+    def _publish_cmd(self, v: float, w: float, stamp_msg: Any = None) -> None:
+        header = None
+        if self.use_stamped:
+            header = Header(frame_id='base_link')
+            header.stamp = stamp_msg if stamp_msg is not None else self.get_clock().now().to_msg()
+        self.cmd_pub.publish(conv.twist_to_msg(v, w, self.use_stamped, header))
+        self.prev_cmd = (v, w)
+        self.prev_cmd_time = self.get_clock().now().nanoseconds
+
+    def publish_zero(self) -> None:
+        self._publish_cmd(0.0, 0.0)
+        self.prev_stamp = None  # not a command of the servo clock: ramp from zero afterwards
+
+    def _servo_dt(self, stamp: float) -> float:
+        if self.prev_stamp is not None and stamp > self.prev_stamp:
+            self.frame_dt = stamp - self.prev_stamp
+        self.prev_stamp = stamp
+        return self.frame_dt
+
+    def _publish_state(self, stamp: float, out: Any, v: float, w: float) -> None:
+        t0 = self.ctrl.t0
+        state = {'stamp': stamp, 't_servo': 0.0 if t0 is None else stamp - t0,
+                 'v': v, 'w': w, 'converged': False, 'delta': -1, 'phase': 'idle'}
+        if out is not None:
+            state.update(out.measured)
+            state.update(out.desired)
+            state['delta'] = int(out.delta)
+            state['phase'] = PHASES.get(out.phase, 'tracking')
+            state['converged'] = bool(out.converged)
+        elif not self.started and self.ctrl.t0 is not None:
+            state['phase'] = 'stopped'
+        state = {k: (float('nan') if isinstance(val, float) and not math.isfinite(val)
+                     and k not in ('stamp', 't_servo', 'v', 'w') else val)
+                 for k, val in state.items()}
+        self.state_pub.publish(conv.state_to_msg(state))
+
+    # -- the loop ----------------------------------------------------------------------------
+    def _on_geometry(self, msg: Float64MultiArray) -> None:
+        try:
+            g = conv.geometry_from_msg(msg)
+        except ValueError as exc:
+            self.diag.count('rejected_geometry')
+            self.get_logger().error(f'geometry rejected: {exc}',
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        now = self.get_clock().now().nanoseconds
+        self.last_geometry_time = now
+        self.diag.count('geometry')
+        if self.stale:
+            self.stale = False
+            self.get_logger().info('geometry is back: servo resumes on the servo clock')
+            self.diag.set_state(Diagnostics.OK, 'servoing' if self.started else 'idle')
+        dt = self._servo_dt(g.stamp)
+        if not self.started:
+            self._publish_cmd(0.0, 0.0, conv.sec_to_stamp(g.stamp))
+            self._publish_state(g.stamp, None, 0.0, 0.0)
+            return
+        out = self.ctrl.step(g.stamp, g)
+        v, w = saturate(out.v, out.w, self.prev_cmd[0], self.prev_cmd[1], dt, self.limits)
+        if out.converged:
+            v, w = 0.0, 0.0
+            if not self.converged_logged:
+                self.converged_logged = True
+                self.get_logger().info(f'converged at t_servo = {g.stamp - self.ctrl.t0:.2f} s')
+                self.diag.set_state(Diagnostics.OK, 'converged')
+        elif out.delta < 0:
+            self.diag.count('frames_without_model')
+            self.get_logger().warn(f'no valid model, robot stopped: {out.reason}',
+                                   throttle_duration_sec=LOG_THROTTLE_S)
+        self._publish_cmd(v, w, conv.sec_to_stamp(g.stamp))
+        self._publish_state(g.stamp, out, v, w)
+
+    def _watchdog(self) -> None:
+        if self.last_geometry_time is None:
+            return  # nothing to guard before the first geometry
+        now = self.get_clock().now().nanoseconds
+        if (now - self.last_geometry_time) * 1e-9 <= self.watchdog_timeout_s:
+            return
+        last_zero = self.stale and self.prev_cmd == (0.0, 0.0) and self.prev_cmd_time is not None \
+            and (now - self.prev_cmd_time) * 1e-9 < self.watchdog_timeout_s
+        if last_zero:
+            return  # repeat the zero once per timeout, not at every tick
+        if not self.stale:
+            self.stale = True
+            self.diag.count('watchdog_stops')
+            why = (f'no two_view/geometry for {self.watchdog_timeout_s:g} s: '
+                   'zero velocity until it returns')
+            self.get_logger().warn(why)
+            self.diag.set_state(Diagnostics.WARN, why)
+        self.publish_zero()
+
+    def _publish_diag_values(self) -> None:
+        self.diag.set_value('started', self.started)
+        self.diag.set_value('alpha_x', f'{self.alpha_x:.3f}')
+        self.diag.set_value('delta', self.ctrl.delta)
+
+    def destroy_node(self) -> None:
+        try:
+            self.publish_zero()
+        except Exception as exc:  # the context may already be gone
+            self.get_logger().warn(f'could not publish the final zero velocity: {exc}')
+        super().destroy_node()
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    return run_node(ControllerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,176 @@
+"""``feature_matcher``: current image -> matches against the target image (two_view/matches).
+
+The target ("teach by showing") comes from, in order of precedence over time (the latest
+wins): the ``target_image_path`` parameter (read once at start with cv2.imread), the
+transient-local ``target/image`` topic, or the ``capture_target`` service (std_srvs/Trigger),
+which takes the newest current image as the target. The target's features are computed once.
+
+Topics: subscribes ``camera/image_raw`` (drop-oldest, depth 1) and ``target/image``; publishes
+``two_view/matches`` (PointCloud2, header = the source image's header). A bad image (unknown
+encoding, empty, step mismatch) is logged (throttled), counted in diagnostics and produces
+nothing. Without a target an EMPTY cloud is published for each image, with a warning and the
+diagnostics state saying so: "this frame was seen, nothing matched", which also keeps a
+lockstep simulation moving while the target is being taught.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import cv2
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import Image, PointCloud2
+from std_srvs.srv import Trigger
+
+from ..core import params
+from ..core.features import FeatureMatcher
+from . import conversions as conv
+from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
+                     run_node, transient_local_qos)
+
+RGB_ENCODINGS = ('rgb8', 'rgba8')
+LOG_THROTTLE_S = 2.0
+
+
+def image_is_rgb(encoding: str) -> bool:
+    """Channel order of a colour encoding for ``FeatureMatcher`` (mono ignores it)."""
+    return encoding in RGB_ENCODINGS
+
+
+def to_uint8(arr: np.ndarray) -> np.ndarray:
+    """(H, W[, C]) image of uint8 or uint16 -> uint8, dropping an alpha channel."""
+    a = np.asarray(arr)
+    if a.ndim == 3 and a.shape[2] == 4:
+        a = a[:, :, :3]
+    if a.dtype != np.uint8:
+        a = (a.astype(np.float64) / 257.0).round().astype(np.uint8)
+    return np.ascontiguousarray(a)
+
+
+class MatcherNode(Node):
+    """Thin shell over ``core.features.FeatureMatcher``."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('feature_matcher', **kwargs)
+        self.params = SectionParams(self, ['matcher'], on_change=self._rebuild)
+        self.target_path = declare_with_descriptor(
+            self, 'target_image_path', '', 'target image file (cv2.imread); empty: none')
+        best_effort = declare_with_descriptor(
+            self, 'best_effort_input', False,
+            'subscribe camera/image_raw best-effort (to match a best-effort camera driver)')
+        self.diag = Diagnostics(self)
+        self.matcher = FeatureMatcher(self.params.configs()['matcher'])
+        self._target_image: Optional[tuple[np.ndarray, bool]] = None
+        self.target_stamp: Optional[float] = None
+        self.last_image: Optional[tuple[np.ndarray, bool, float]] = None
+        self.pub = self.create_publisher(PointCloud2, 'two_view/matches', latest_only_qos())
+        self.create_subscription(Image, 'camera/image_raw', self._on_image,
+                                 latest_only_qos(best_effort))
+        self.create_subscription(Image, 'target/image', self._on_target_image,
+                                 transient_local_qos())
+        self.create_service(Trigger, 'capture_target', self._on_capture)
+        if self.target_path:
+            self._load_target_file(self.target_path)
+        if not self.matcher.has_target:
+            self.diag.set_state(Diagnostics.WARN, 'waiting for a target image')
+
+    # -- target -------------------------------------------------------------------------
+    def _set_target(self, image: np.ndarray, rgb: bool, source: str,
+                    stamp: Optional[float] = None) -> int:
+        n = self.matcher.set_target(image, rgb)
+        self._target_image = (image.copy(), rgb)
+        self.target_stamp = stamp
+        self.diag.set_value('target_features', n)
+        self.diag.set_value('target_source', source)
+        self.diag.set_state(Diagnostics.OK, f'target from {source}: {n} features')
+        self.get_logger().info(f'target from {source}: {n} features')
+        return n
+
+    def _load_target_file(self, path: str) -> None:
+        img = cv2.imread(path, cv2.IMREAD_COLOR)
+        if img is None:
+            self.diag.count('target_file_errors')
+            self.get_logger().error(f'cannot read target image {path!r}')
+            return
+        try:
+            self._set_target(img, False, f'file {path}')  # cv2.imread gives BGR
+        except ValueError as exc:
+            self.diag.count('target_rejected')
+            self.get_logger().error(f'target image {path!r} rejected: {exc}')
+
+    def _decode(self, msg: Image, what: str) -> Optional[tuple[np.ndarray, bool]]:
+        try:
+            arr = conv.image_msg_to_array(msg)
+        except ValueError as exc:
+            self.diag.count(f'rejected_{what}')
+            self.get_logger().error(f'{what} rejected: {exc}',
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+            return None
+        return to_uint8(arr), image_is_rgb(msg.encoding)
+
+    def _on_target_image(self, msg: Image) -> None:
+        dec = self._decode(msg, 'target_images')
+        if dec is None:
+            return
+        try:
+            self._set_target(dec[0], dec[1], 'topic target/image',
+                             conv.stamp_to_sec(msg.header.stamp))
+        except ValueError as exc:
+            self.diag.count('target_rejected')
+            self.get_logger().error(f'target image rejected: {exc}')
+
+    def _on_capture(self, request: Trigger.Request, response: Trigger.Response
+                    ) -> Trigger.Response:
+        if self.last_image is None:
+            response.success, response.message = False, 'no image received yet'
+            return response
+        img, rgb, stamp = self.last_image
+        try:
+            n = self._set_target(img, rgb, 'capture_target', stamp)
+        except ValueError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        # the stamp lets a caller check that the target is an image taken after some event
+        response.success = True
+        response.message = f'target from image stamp {stamp:.9f} ({n} features)'
+        return response
+
+    def _rebuild(self, flat: dict) -> None:
+        cfg = params.build('matcher', flat)
+        self.matcher = FeatureMatcher(cfg)
+        if self._target_image is not None:
+            self.matcher.set_target(*self._target_image)
+
+    # -- current images -------------------------------------------------------------------
+    def _on_image(self, msg: Image) -> None:
+        dec = self._decode(msg, 'images')
+        if dec is None:
+            return
+        img, rgb = dec
+        self.last_image = (img, rgb, conv.stamp_to_sec(msg.header.stamp))
+        self.diag.count('images')
+        if not self.matcher.has_target:
+            self.diag.count('images_without_target')
+            self.get_logger().warn('no target image yet (target_image_path, target/image or '
+                                   'capture_target): publishing empty matches',
+                                   throttle_duration_sec=LOG_THROTTLE_S)
+            z = np.zeros((0, 2), np.float32)
+            self.pub.publish(conv.matches_to_msg(msg.header, z, z))
+            return
+        try:
+            m = self.matcher.match(img, rgb)
+        except ValueError as exc:
+            self.diag.count('rejected_images')
+            self.get_logger().error(f'image rejected: {exc}',
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        self.diag.set_value('last_matches', len(m))
+        self.pub.publish(conv.matches_to_msg(msg.header, m.current_px, m.target_px, m.score))
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    return run_node(MatcherNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

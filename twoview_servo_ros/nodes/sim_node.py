@@ -1,0 +1,211 @@
+"""``p3dx_sim``: the PyBullet P3-DX world as a ROS 2 node (camera, clock, ground truth).
+
+Publishes ``camera/image_raw`` (rgb8) and ``camera/camera_info`` (intrinsics that match the
+renders exactly), ``/clock`` (simulated time; the other nodes run with ``use_sim_time``) and
+``odom`` (nav_msgs/Odometry, GROUND TRUTH in the ROS world frame ``odom`` with the target pose
+at the origin: for evaluation only, never an input of the controller). Subscribes ``cmd_vel``
+(Twist: ``linear.x`` = v, ``angular.z`` = w). Services (std_srvs/Trigger): ``reset_to_start``
+puts the robot at the start pose (``start_x``, ``start_z``, ``start_phi_deg``, paper frame),
+``go_to_target`` at the target pose (0, 0, 0); both zero the command and answer with the
+simulated time so a caller can wait for the first frame taken after the move. After a move the
+robot is HELD at rest: the clock advances and frames are published but the physics is not
+stepped until the first nonzero cmd_vel. A robot at rest with a zero command stays at rest
+anyway; holding it also removes the contact solver's slow creep, so the time a caller takes
+between the move and the start of the servo does not change the trajectory.
+
+Real-time mode: a wall timer steps the physics by one camera period and publishes a frame.
+
+Lockstep mode (``lockstep: true``): after publishing frame k the simulation waits; it steps
+(one camera period, with the newest command) as soon as a cmd_vel arrives after frame k was
+published, or, after ``lockstep_timeout_s`` of wall time, with the last command received.
+With one frame in flight through matcher -> estimator -> controller this gives the same
+trajectory for the same seeds however fast the machine is.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Optional
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+
+from ..core.frames import Pose2D, paper_to_ros
+from ..sim.world import CameraSpec, P3DXWorld
+from . import conversions as conv
+from .common import Diagnostics, declare_with_descriptor, latest_only_qos, run_node, steady_clock
+
+POLL_S = 0.01
+ODOM_FRAME = 'odom'
+BASE_FRAME = 'base_link'
+CAMERA_FRAME = 'camera_optical_frame'
+
+
+class SimNode(Node):
+    """Thin shell over ``sim.world.P3DXWorld``."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('p3dx_sim', **kwargs)
+
+        def d(name, val, desc, rng=None):
+            return declare_with_descriptor(self, name, val, desc, rng)
+
+        scene = d('scene', 'mixed', 'procedural scene: planar | general | mixed')
+        seed = int(d('seed', 0, 'seed of the scene textures and layout', (0, 2**31 - 1)))
+        self.camera_rate_hz = float(d('camera_rate_hz', 10.0, 'frames per simulated second',
+                                      (0.1, 1000.0)))
+        physics_hz = float(d('physics_hz', 240.0, 'physics substeps per simulated second',
+                             (10.0, 10000.0)))
+        spec = CameraSpec(width=int(d('camera.width', 640, 'image width (px)', (16, 4096))),
+                          height=int(d('camera.height', 480, 'image height (px)', (16, 4096))),
+                          hfov_deg=float(d('camera.hfov_deg', 60.0,
+                                           'horizontal field of view (deg)', (1.0, 179.0))))
+        self.start_pose = Pose2D(float(d('start_x', 1.0, 'start x (m, paper frame)')),
+                                 float(d('start_z', -3.0, 'start z (m, paper frame)')),
+                                 math.radians(float(d('start_phi_deg', 0.0,
+                                                      'start heading (deg, paper frame)'))))
+        self.lockstep = bool(d('lockstep', False,
+                               'step only after a cmd_vel answered the last frame'))
+        self.lockstep_timeout_s = float(d('lockstep_timeout_s', 2.0,
+                                          'wall seconds to wait for cmd_vel in lockstep',
+                                          (0.001, 3600.0)))
+        use_egl = bool(d('use_egl', False, 'render with the EGL plugin (GPU) if available'))
+        if not (self.camera_rate_hz > 0 and math.isfinite(self.camera_rate_hz)):
+            raise ValueError(f'camera_rate_hz must be positive, got {self.camera_rate_hz}')
+        self.period = 1.0 / self.camera_rate_hz
+        self.world = P3DXWorld(scene, seed, spec, physics_hz, use_egl=use_egl)
+        self.camera = self.world.camera_model()
+        self.world.reset(self.start_pose)
+        self.diag = Diagnostics(self)
+
+        self.cmd = (0.0, 0.0)
+        self.hold = False
+        self.held_frames = 0  # camera periods spent held (the world's own clock stops then)
+        self.cmd_count = 0
+        self.awaiting = False
+        self.published_at = 0.0
+        self.frames = 0
+
+        self.image_pub = self.create_publisher(Image, 'camera/image_raw', latest_only_qos())
+        self.info_pub = self.create_publisher(CameraInfo, 'camera/camera_info',
+                                              latest_only_qos())
+        self.clock_pub = self.create_publisher(Clock, '/clock', QoSProfile(depth=10))
+        self.odom_pub = self.create_publisher(Odometry, 'odom', 10)
+        self.create_subscription(Twist, 'cmd_vel', self._on_cmd, 10)
+        self.create_service(Trigger, 'reset_to_start', self._on_reset)
+        self.create_service(Trigger, 'go_to_target', self._on_target)
+        wall = steady_clock()
+        if self.lockstep:
+            self.create_timer(POLL_S, self._lockstep_poll, clock=wall)
+        else:
+            self.create_timer(self.period, self._advance, clock=wall)
+        self.diag.set_state(Diagnostics.OK, f'{scene} scene, seed {seed}, '
+                            f'{"lockstep" if self.lockstep else "real time"}')
+
+    # -- stepping ---------------------------------------------------------------------------
+    def _advance(self) -> None:
+        """Apply the newest command for one camera period, then publish the new frame."""
+        self.world.set_command(*self.cmd)
+        if self.hold and self.cmd == (0.0, 0.0):
+            self.held_frames += 1
+        else:
+            self.hold = False
+            self.world.step(self.period)
+        self.publish_frame()
+
+    @property
+    def sim_time(self) -> float:
+        """Seconds on /clock: the world's physics time plus the time spent held."""
+        return self.world.sim_time + self.held_frames * self.period
+
+    def publish_frame(self) -> None:
+        t = self.sim_time
+        stamp = conv.sec_to_stamp(t)
+        self.clock_pub.publish(Clock(clock=stamp))
+        self._publish_odom(stamp)
+        header = Header(frame_id=CAMERA_FRAME, stamp=stamp)
+        self.image_pub.publish(conv.array_to_image_msg(self.world.render(), 'rgb8', header))
+        self.info_pub.publish(conv.camera_to_camera_info(self.camera, header))
+        self.frames += 1
+        self.awaiting = self.lockstep
+        self.published_at = time.monotonic()
+        self.diag.set_value('sim_time', f'{t:.3f}')
+        self.diag.set_value('frames', self.frames)
+
+    def _publish_odom(self, stamp) -> None:
+        X, Y, yaw = paper_to_ros(self.world.pose())
+        v, w = self.world.twist()
+        msg = Odometry()
+        msg.header.stamp, msg.header.frame_id = stamp, ODOM_FRAME
+        msg.child_frame_id = BASE_FRAME
+        msg.pose.pose.position.x, msg.pose.pose.position.y = float(X), float(Y)
+        msg.pose.pose.orientation.z = math.sin(yaw / 2.0)
+        msg.pose.pose.orientation.w = math.cos(yaw / 2.0)
+        msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)
+        self.odom_pub.publish(msg)
+
+    def _on_cmd(self, msg: Twist) -> None:
+        v, w = conv.twist_from_msg(msg)
+        if not (math.isfinite(v) and math.isfinite(w)):
+            self.diag.count('rejected_cmd_vel')
+            self.get_logger().error(f'non-finite cmd_vel ({v}, {w}) ignored',
+                                    throttle_duration_sec=2.0)
+            return
+        self.cmd = (v, w)
+        self.cmd_count += 1
+        if self.awaiting:
+            self._advance()
+        elif self.lockstep:
+            self.diag.count('cmd_vel_between_frames')  # more than one answer to a frame
+
+    def _lockstep_poll(self) -> None:
+        if self.frames == 0:
+            self._advance()  # the first frame
+        elif self.awaiting and time.monotonic() - self.published_at > self.lockstep_timeout_s:
+            self.diag.count('lockstep_timeouts')
+            self.get_logger().warn(f'lockstep: no cmd_vel within {self.lockstep_timeout_s:g} s '
+                                   'of the last frame; stepping with the last command',
+                                   throttle_duration_sec=5.0)
+            self._advance()
+
+    # -- services ---------------------------------------------------------------------------
+    def _teleport(self, pose: Pose2D, what: str, response: Trigger.Response
+                  ) -> Trigger.Response:
+        self.world.reset(pose)
+        self.cmd = (0.0, 0.0)
+        self.hold = True
+        response.success = True
+        # frames published after this simulated time show the new pose
+        response.message = f'{what} at sim time {self.sim_time:.9f}'
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        return self._teleport(self.start_pose, 'reset to start', response)
+
+    def _on_target(self, request: Trigger.Request, response: Trigger.Response
+                   ) -> Trigger.Response:
+        return self._teleport(Pose2D(0.0, 0.0, 0.0), 'at target', response)
+
+    def destroy_node(self) -> None:
+        self.get_logger().info(f'{self.frames} frames, {self.cmd_count} cmd_vel, counters '
+                               f'{self.diag.counters}')
+        try:
+            self.world.close()
+        finally:
+            super().destroy_node()
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    return run_node(SimNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,436 @@
+"""``twoview-servo sim``: the closed loop through the ROS 2 nodes, each its own OS process.
+
+Starts ``p3dx_sim`` (lockstep), ``feature_matcher``, ``model_estimator`` and
+``switching_controller`` as separate processes (``python -m twoview_servo_ros.nodes.<module>
+--ros-args --params-file <config> ...``), then, from an evaluator node in this process:
+
+1. ``go_to_target`` and ``capture_target`` (teach by showing: the target image is one the
+   simulated camera took at the target pose after the move);
+2. ``reset_to_start`` and, once the controller has answered a frame taken there, ``start``;
+3. records ``servo/state``, ``cmd_vel`` and ``odom`` (ground truth, EVALUATION ONLY: the
+   controller never sees it) until convergence or ``--duration`` simulated seconds;
+4. writes the JSON summary (``core.metrics.summarise`` schema plus ``loop_rate_hz``, frames
+   per wall second, and ``latency_ms`` {median, p99}: wall time from the frame's /clock tick,
+   sent just before the frame is rendered, to the arrival of the cmd_vel answering it) and the
+   plot. The run ends at the first frame that is converged or past ``--duration``; the final
+   pose is the ground truth of that frame.
+
+The children are always stopped (SIGINT, then SIGKILL) on the way out.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+from ..core import params as core_params
+from ..core.frames import Pose2D, ros_to_paper
+from ..core.metrics import summarise
+
+CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
+_FLOAT = r'([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)'
+
+
+def default_params_path() -> Path:
+    """The package params file (``core.params.default_params_path``)."""
+    path = core_params.default_params_path()
+    if path is None:
+        raise ValueError('no config/twoview_servo.yaml found: pass --params')
+    return Path(path)
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    p = subparsers.add_parser('sim', help='closed loop in the PyBullet world through the '
+                              'ROS 2 nodes (separate processes, lockstep)',
+                              description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--start', nargs=3, type=float, metavar=('X', 'Z', 'PHI_DEG'),
+                   default=[1.0, -3.0, 0.0], help='start pose, paper frame (m, m, deg)')
+    p.add_argument('--scene', default='mixed', help='planar | general | mixed')
+    p.add_argument('--controller', choices=sorted(CONTROLLERS), default='switching',
+                   help='switching (the params file policy), or one law alone')
+    p.add_argument('--seed', type=int, default=0, help='scene seed')
+    p.add_argument('--duration', type=float, default=None,
+                   help='simulated seconds (default 1.25 controller.T2)')
+    p.add_argument('--json', default=None, help='write the summary here')
+    p.add_argument('--plot', default=None, help='write the PNG plot here')
+    p.add_argument('--params', default=None, help='ROS 2 params YAML (default: the package '
+                   'config/twoview_servo.yaml)')
+    p.add_argument('--lockstep-timeout', type=float, default=5.0,
+                   help='wall seconds the simulator waits for cmd_vel before stepping')
+    p.add_argument('--setup-timeout', type=float, default=60.0,
+                   help='wall seconds for the nodes to come up and the target to be taught')
+    p.add_argument('--log-dir', default=None, help="keep the nodes' logs here")
+    p.add_argument('--quiet', action='store_true', help='no progress lines')
+
+
+# ----------------------------------------------------------------------------------------------
+# Child processes
+
+
+def _child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])
+    env['PYTHONPATH'] = os.pathsep.join(filter(None, [root, env.get('PYTHONPATH', '')]))
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+NODE_NAMES = {'sim_node': 'p3dx_sim', 'matcher_node': 'feature_matcher',
+              'estimator_node': 'model_estimator', 'controller_node': 'switching_controller'}
+
+
+def node_commands(args: argparse.Namespace, params_file: str) -> dict[str, list[str]]:
+    """The command line of each node process.
+
+    Overrides are node-qualified (``-p node:name:=value``): rclpy lets a params file's
+    node section beat a plain ``-p`` (a ``/**`` value), whatever the order on the line.
+    """
+    x, z, phi = args.start
+    sets = {
+        'sim_node': {'lockstep': 'true', 'lockstep_timeout_s': float(args.lockstep_timeout),
+                     'scene': args.scene, 'seed': int(args.seed), 'start_x': float(x),
+                     'start_z': float(z), 'start_phi_deg': float(phi)},
+        'matcher_node': {'use_sim_time': 'true'},
+        'estimator_node': {'use_sim_time': 'true'},
+        'controller_node': {'use_sim_time': 'true',
+                            'policy.name': policy_name(args.controller, params_file)},
+    }
+    cmds = {}
+    for mod, values in sets.items():
+        node = NODE_NAMES[mod]
+        cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args',
+               '--params-file', params_file]
+        for k, v in values.items():
+            cmd += ['-p', f'{node}:{k}:={v}']
+        cmds[mod] = cmd
+    return cmds
+
+
+def policy_name(controller: str, params_file: str) -> str:
+    """--controller -> policy.name: one law alone, or the file's switching policy."""
+    fixed = CONTROLLERS[controller]
+    if fixed:
+        return fixed
+    name = core_params.load_params_file(params_file, 'switching_controller').get(
+        'policy.name', 'inliers')
+    return 'inliers' if name in ('epipolar', 'homography') else str(name)
+
+
+def stop_children(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> dict[str, int]:
+    """SIGINT every child, wait up to ``grace_s``, then SIGKILL the rest; their exit codes."""
+    for p in procs.values():
+        if p.poll() is None:
+            try:
+                p.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + grace_s
+    codes = {}
+    for name, p in procs.items():
+        try:
+            codes[name] = p.wait(timeout=max(deadline - time.monotonic(), 0.1))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = p.wait()
+    return codes
+
+
+# ----------------------------------------------------------------------------------------------
+# The evaluator
+
+
+class Evaluator:
+    """Records servo/state, cmd_vel, odom and /clock in a private rclpy context."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float64MultiArray
+        from std_srvs.srv import Trigger
+
+        self.rclpy = rclpy
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node('sim_run_evaluator', context=self.ctx)
+        self.exec = SingleThreadedExecutor(context=self.ctx)
+        self.exec.add_node(self.node)
+        self.Trigger = Trigger
+        self.states: list[dict] = []
+        self.odom: dict[int, Pose2D] = {}
+        self.last_odom: Optional[tuple[int, Pose2D]] = None
+        self.clock_wall: dict[int, float] = {}
+        self.last_clock_ns = -1
+        self.latencies_ms: list[float] = []
+        self.recording = False
+        n = self.node
+        n.create_subscription(Float64MultiArray, 'servo/state', self._on_state, 100)
+        # the model health per frame, for the plot (the controller's input, not ground truth)
+        n.create_subscription(Float64MultiArray, 'two_view/geometry', self._on_geometry, 100)
+        self.health: dict[int, tuple[int, int, int]] = {}
+        n.create_subscription(Odometry, 'odom', self._on_odom, 100)
+        n.create_subscription(Twist, 'cmd_vel', self._on_cmd, 100)
+        n.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(depth=100))
+        self.clients = {name: n.create_client(Trigger, name) for name in
+                        ('go_to_target', 'reset_to_start', 'capture_target', 'start', 'stop')}
+
+    def _on_state(self, msg: Any) -> None:
+        from ..nodes import conversions as conv
+        s = conv.state_from_msg(msg)
+        s['wall'] = time.monotonic()
+        self.states.append(s)
+
+    def _on_geometry(self, msg: Any) -> None:
+        from ..nodes import conversions as conv
+        try:
+            g = conv.geometry_from_msg(msg)
+        except ValueError:
+            return
+        self.health[int(round(g.stamp * 1e9))] = (g.n_matches, g.f_inliers, g.h_inliers)
+
+    def _on_odom(self, msg: Any) -> None:
+        st = msg.header.stamp
+        ns = st.sec * 1_000_000_000 + st.nanosec
+        q = msg.pose.pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        pose = ros_to_paper(msg.pose.pose.position.x, msg.pose.pose.position.y, yaw)
+        self.odom[ns] = pose
+        self.last_odom = (ns, pose)
+
+    def _on_clock(self, msg: Any) -> None:
+        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        self.clock_wall[ns] = time.monotonic()
+        self.last_clock_ns = ns
+
+    def _on_cmd(self, msg: Any) -> None:
+        if self.recording and self.last_clock_ns in self.clock_wall:
+            t_frame = self.clock_wall[self.last_clock_ns]
+            self.latencies_ms.append(1e3 * (time.monotonic() - t_frame))
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            self.exec.spin_once(timeout_sec=max(min(end - time.monotonic(), 0.05), 0.0))
+            if time.monotonic() >= end:
+                return
+
+    def call(self, name: str, timeout_s: float) -> tuple[bool, str]:
+        cli = self.clients[name]
+        end = time.monotonic() + timeout_s
+        while not cli.service_is_ready():
+            if time.monotonic() > end:
+                raise TimeoutError(f'service {name!r} not available after {timeout_s:g} s')
+            self.spin(0.1)
+        fut = cli.call_async(self.Trigger.Request())
+        while not fut.done():
+            if time.monotonic() > end:
+                raise TimeoutError(f'service {name!r} did not answer within {timeout_s:g} s')
+            self.exec.spin_once(timeout_sec=0.05)
+        res = fut.result()
+        return bool(res.success), str(res.message)
+
+    def close(self) -> None:
+        try:
+            self.node.destroy_node()
+        finally:
+            self.rclpy.try_shutdown(context=self.ctx)
+
+
+def _stamp_in(message: str, what: str) -> float:
+    m = re.search(what + r'\s+' + _FLOAT, message)
+    if not m:
+        raise RuntimeError(f'cannot read a time from {message!r}')
+    return float(m.group(1))
+
+
+def teach_and_place(ev: Evaluator, timeout_s: float, log) -> float:
+    """Teach the target at the target pose, put the robot at the start, start the servo.
+
+    Returns the simulated time of the reset to the start pose.
+    """
+    ok, msg = ev.call('go_to_target', timeout_s)
+    t_target = _stamp_in(msg, 'sim time')
+    end = time.monotonic() + timeout_s
+    while True:  # the target must be an image rendered after the move
+        ok, msg = ev.call('capture_target', timeout_s)
+        if ok and _stamp_in(msg, 'image stamp') > t_target + 1e-9:
+            break
+        if time.monotonic() > end:
+            raise TimeoutError(f'no target image after the move: {msg}')
+        ev.spin(0.1)
+    log(f'target: {msg}')
+    ok, msg = ev.call('reset_to_start', timeout_s)
+    t_reset = _stamp_in(msg, 'sim time')
+    while not any(s['stamp'] > t_reset + 1e-9 for s in ev.states[-5:]):
+        if time.monotonic() > end:
+            raise TimeoutError('the controller never answered a frame at the start pose')
+        ev.spin(0.05)
+    ev.states.clear()
+    ev.recording = True
+    ok, msg = ev.call('start', timeout_s)
+    if not ok:
+        raise RuntimeError(f'start failed: {msg}')
+    log(f'servo started (reset at sim time {t_reset:.2f} s)')
+    return t_reset
+
+
+def build_rows(states: list[dict], odom: dict[int, Pose2D],
+               health: Optional[dict[int, tuple[int, int, int]]] = None) -> list[dict]:
+    """One row per servo state of the run with the ground-truth pose of the same frame."""
+    rows = []
+    started = False
+    for s in states:
+        started = started or s['phase'] != 'idle'  # answers to frames before `start`
+        if not started:
+            continue
+        ns = int(round(s['stamp'] * 1e9))
+        pose = odom.get(ns)
+        if pose is None:
+            continue
+        r = {k: s[k] for k in ('t_servo', 'delta', 'e_cx', 'e_tx', 'e_cx_d', 'e_tx_d', 'h13',
+                               'h33', 'h13_d', 'h33_d', 'v', 'w', 'converged', 'phase',
+                               'stamp')}
+        r['t'] = r.pop('t_servo')
+        r['x'], r['z'], r['phi'] = pose.x, pose.z, pose.phi
+        if health and ns in health:
+            r['n_matches'], r['f_inliers'], r['h_inliers'] = health[ns]
+        rows.append(r)
+    return rows
+
+
+def switch_times(rows: list[dict]) -> list[float]:
+    out = []
+    prev = None
+    for r in rows:
+        d = r['delta']
+        if d in (0, 1):
+            if prev is not None and d != prev:
+                out.append(float(r['t']))
+            prev = d
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    log = (lambda s: None) if args.quiet else (lambda s: print(f'[sim] {s}', flush=True))
+    params_file = str(Path(args.params) if args.params else default_params_path())
+    flat = core_params.load_params_file(params_file, 'switching_controller')
+    t2 = float(flat.get('controller.T2', 80.0))
+    duration = float(args.duration) if args.duration is not None else 1.25 * t2
+    log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix='sim_run_'))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    procs: dict[str, subprocess.Popen] = {}
+    files = []
+    ev: Optional[Evaluator] = None
+    status = 1
+    try:
+        env = _child_env()
+        for name, cmd in node_commands(args, params_file).items():
+            f = open(log_dir / f'{name}.log', 'w')
+            files.append(f)
+            procs[name] = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+        ev = Evaluator()
+        t_reset = teach_and_place(ev, args.setup_timeout, log)
+        wall0 = time.monotonic()
+        converged = False
+        next_log = 0.0
+        while True:
+            ev.spin(0.05)
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                raise RuntimeError(f'node processes exited: {dead} (logs in {log_dir})')
+            done = next((i for i, st in enumerate(ev.states)
+                         if st['converged'] or st['t_servo'] >= duration), None)
+            if done is not None:
+                # the run ends at that frame: what follows depends on when `stop` lands
+                converged = bool(ev.states[done]['converged'])
+                del ev.states[done + 1:]
+                break
+            if ev.states:
+                last = ev.states[-1]
+                if not args.quiet and last['t_servo'] >= next_log:
+                    log(f"t = {last['t_servo']:6.1f} s  delta {last['delta']:+d}  "
+                        f"v {last['v']:+.3f}  w {last['w']:+.3f}  {last['phase']}")
+                    next_log += 10.0
+            if time.monotonic() - wall0 > 30.0 * duration + 120.0:
+                raise TimeoutError('the loop made no progress')
+        wall = time.monotonic() - wall0
+        ev.recording = False
+        states = list(ev.states)
+        ev.call('stop', 10.0)
+        rows = build_rows(states, ev.odom, ev.health)
+        if not rows:
+            raise RuntimeError('no servo state with a matching ground-truth pose')
+        lat = np.array(ev.latencies_ms) if ev.latencies_ms else np.array([math.nan])
+        n_frames = len(ev.states)
+        start = Pose2D(args.start[0], args.start[1], math.radians(args.start[2]))
+        extra = {
+            'loop_rate_hz': (n_frames - 1) / wall if n_frames > 1 and wall > 0 else 0.0,
+            'latency_ms': {'median': float(np.median(lat)), 'p99': float(np.percentile(lat, 99))},
+            'controller': args.controller, 'scene': args.scene, 'seed': int(args.seed),
+            'frames': n_frames, 'wall_s': wall, 't_reset_sim_s': t_reset,
+            'params_file': params_file,
+        }
+        result = summarise(rows, start, converged, switch_times(rows), extra)
+        summary = result.summary
+        summary['trajectory'] = [[r['t'], r['x'], r['z'], r['phi']] for r in rows]
+        summary['rows'] = rows
+        if args.json:
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            with open(args.json, 'w') as f:
+                json.dump(summary, f, indent=1, allow_nan=True)
+        if args.plot:
+            from .plots import plot_run
+            plot_run(rows, args.plot, title=f'{args.controller} from {tuple(args.start)} '
+                     f'({args.scene})')
+        e = summary['final_error']
+        log(f"final error {100 * e['position_m']:.1f} cm, {e['phi_deg']:.2f} deg; "
+            f"converged {converged}; {summary['loop_rate_hz']:.1f} frames/s wall")
+        status = 0 if converged else 3
+    except (RuntimeError, TimeoutError) as exc:
+        print(f'[sim] error: {exc} (node logs in {log_dir})', file=sys.stderr)
+        status = 1
+    finally:
+        if ev is not None:
+            ev.close()
+        codes = stop_children(procs)
+        for f in files:
+            f.close()
+        bad = {n: c for n, c in codes.items() if c != 0}
+        if bad:
+            print(f'[sim] node exit codes {bad} (logs in {log_dir})', file=sys.stderr)
+    return status
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog='twoview-servo')
+    sub = parser.add_subparsers(dest='command', required=True)
+    add_parser(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main(['sim'] + sys.argv[1:] if sys.argv[1:2] != ['sim'] else sys.argv[1:]))
