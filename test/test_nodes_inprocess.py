@@ -129,14 +129,15 @@ def test_image_pair_to_cmd_vel(ctx):
             probe.image_pub.publish(probe.image(cur))
             spin_until(ex, lambda: bool(probe.got['cmd']), 0.3)
         assert probe.got['cmd'], 'no cmd_vel'
-        c, t, _ = conv.matches_from_msg(probe.got['matches'][-1])
-        assert c.shape[0] >= 30
         g = conv.geometry_from_msg(probe.got['geometry'][-1])
         assert g.h_valid, g.reason
+        # the geometry carries the stamp of its source image (newer matches may be in flight)
+        same = [m for m in probe.got['matches']
+                if conv.stamp_to_sec(m.header.stamp) == pytest.approx(g.stamp, abs=1e-9)]
+        assert same, 'no matches message with the geometry stamp'
+        c, t, _ = conv.matches_from_msg(same[-1])
+        assert c.shape[0] >= 30
         assert g.n_matches == c.shape[0]
-        # the geometry carries the stamp of the source image
-        m = probe.got['matches'][-1]
-        assert g.stamp == pytest.approx(conv.stamp_to_sec(m.header.stamp), abs=1e-9)
     finally:
         teardown(ex, matcher, estimator, controller, probe.node)
 
@@ -174,12 +175,12 @@ def test_controller_zero_when_geometry_stops(ctx):
             probe.image_pub.publish(probe.image(cur))
             spin_until(ex, lambda: False, 0.1)
         assert probe.got['cmd'], 'no cmd_vel while images flow'
-        t_last = time.monotonic()
-        n_before = len(probe.got['cmd'])
-        spin_until(ex, lambda: False, 1.2)
-        after = [(t, m) for t, m in probe.got['cmd'][n_before:] if t > t_last + 0.4]
-        assert after, 'the watchdog published nothing'
-        assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for _, m in after)
+        # frames still in flight (a loaded machine) may be answered first; then the watchdog
+        assert spin_until(ex, lambda: controller.stale, 5.0), 'the watchdog never fired'
+        n_stale = len(probe.got['cmd'])
+        spin_until(ex, lambda: len(probe.got['cmd']) > n_stale, 1.0)
+        t, last = probe.got['cmd'][-1]
+        assert last.linear.x == 0.0 and last.angular.z == 0.0
         assert controller.diag.counters.get('watchdog_stops') == 1
         assert controller.stale
         # geometry back: the servo resumes

@@ -3,9 +3,9 @@
 The "recording" is made here, independently of ``tools.replay``: two textured planes (a wall
 8 m ahead of the target camera and a panel 4 m ahead) rendered by exact homography warps
 along a planar path, run through FeatureMatcher -> (float32 matches layout) ->
-TwoViewEstimator -> (geometry layout) -> SwitchingController -> saturate with dt between
-frame stamps, the servo started at the third frame, as the controller node would run in a
-lockstep simulation. The bag holds the frames, camera_info, odom and the resulting cmd_vel
+TwoViewEstimator -> (geometry layout) -> core.servo.ServoLoop (the controller node's step,
+saturation on the frame stamps), the servo started at the third frame, as the controller node
+runs it. The bag holds the frames, camera_info, odom and the resulting cmd_vel
 and servo/state; replay must reproduce the commands within 1e-6.
 """
 from __future__ import annotations
@@ -28,9 +28,9 @@ from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.estimation import TwoViewEstimator
 from twoview_servo_ros.core.features import FeatureMatcher
 from twoview_servo_ros.core.frames import paper_to_ros
-from twoview_servo_ros.core.p3dx import VelocityLimits, saturate
+from twoview_servo_ros.core.p3dx import VelocityLimits
 from twoview_servo_ros.core.params import configs_from_flat, load_params_file
-from twoview_servo_ros.core.switching import SwitchingController
+from twoview_servo_ros.core.servo import ServoLoop
 from twoview_servo_ros.tools import replay as R
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,9 +40,6 @@ START_FRAME = 2
 T0_NS = 1_000 * 1_000_000_000
 PERIOD_NS = 500_000_000
 A_MAX = 0.05
-PHASES = {'idle': 'idle', 'pre_phase': 'pre', 'main': 'tracking', 'final': 'final',
-          'converged': 'final', 'stopped': 'stopped'}
-
 
 def texture(seed: int, shape=(480, 640)) -> np.ndarray:
     rng = np.random.default_rng(seed)
@@ -110,8 +107,7 @@ def record_run(bag: Path, params: Path) -> list[dict]:
     matcher = FeatureMatcher(cfg['matcher'])
     matcher.set_target(frames[0], True)  # frame 0 is taken at the target pose
     est = TwoViewEstimator(CAM, cfg['estimator'])
-    ctrl = SwitchingController(cfg['controller'], CAM.alpha_x, cfg['policy'])
-    prev, prev_ns = (0.0, 0.0), None
+    loop = ServoLoop(cfg['controller'], cfg['policy'], CAM.alpha_x, limits)
     states = []
     q = qos_profile_yaml()
     with BagWriter(bag) as w:
@@ -130,23 +126,9 @@ def record_run(bag: Path, params: Path) -> list[dict]:
                                                      len(m), 1, data, False)
             g = est(cur, tgt, layouts.stamp_to_sec(*layouts.ns_to_stamp(ns)))
             g = layouts.geometry_from_array(layouts.geometry_to_array(g), reason=g.reason)
-            s = {'stamp': g.stamp, 't_servo': 0.0, 'phase': 'idle', 'delta': -1,
-                 'converged': False}
-            if i < START_FRAME:
-                v = wv = 0.0
-            else:
-                out = ctrl.step(g.stamp, g)
-                dt = 0.0 if prev_ns is None else (ns - prev_ns) * 1e-9
-                v, wv = saturate(out.v, out.w, prev[0], prev[1], dt, limits)
-                if out.converged:
-                    v = wv = 0.0
-                s.update(out.measured, **out.desired, t_servo=g.stamp - ctrl.t0,
-                         phase=PHASES[out.phase], delta=int(out.delta),
-                         converged=bool(out.converged))
-            prev, prev_ns = (v, wv), ns
-            s.update(v=v, w=wv)
-            s = {k: (math.nan if isinstance(x, float) and not math.isfinite(x) else x)
-                 for k, x in s.items()}
+            if i == START_FRAME:
+                loop.start()
+            v, wv, s, _ = loop.step(g)
             states.append(layouts.state_from_array(layouts.state_to_array(s)))
             w.write('/cmd_vel', ns + 1000, M.twist_to_msg(v, wv))
             w.write('/servo/state', ns + 1000, M.state_to_msg(s))
@@ -312,12 +294,6 @@ def test_console_exit_code_on_corrupt_bag(run, tmp_path: Path) -> None:
     assert 'twoview-servo replay: error:' in p.stderr
     assert 'Traceback' not in p.stderr
     assert no_leftovers(tmp_path, 'o')
-
-
-def test_servo_dt_rule() -> None:
-    assert R.servo_dt(None, 5) == 0.0
-    assert R.servo_dt(1_000_000_000, 1_500_000_000) == pytest.approx(0.5)
-    assert R.servo_dt(2, 1) == 0.0  # a clock stepping back never gives a negative dt
 
 
 def test_start_recorder_command(tmp_path: Path, monkeypatch) -> None:

@@ -8,11 +8,11 @@ Outputs: ``cmd_vel`` (Twist, or TwistStamped when ``use_stamped``) and ``servo/s
 - Servo time is the geometry's source stamp (the image stamp, seconds), so a lockstep
   simulation is deterministic; ``t_servo`` in servo/state is that time minus the stamp of the
   first valid geometry after ``start``.
-- Saturation (``core.p3dx.saturate``) bounds speed and acceleration over dt = the time
-  between the source stamps of consecutive commands, which is the node clock's dt under
-  ``use_sim_time`` in lockstep. The node clock itself is not used: rclpy takes /clock
-  best-effort, and one late or lost tick would change dt and so the trajectory. After a
-  watchdog or stop zero the next command ramps from zero over one frame's dt.
+- The per-frame step is ``core.servo.ServoLoop`` (shared with ``twoview-servo replay``):
+  saturation bounds speed and acceleration over dt = the time between the source stamps of
+  consecutive frames, not the node clock (rclpy takes /clock best-effort, and one late or
+  lost tick would change dt and so the trajectory). After a watchdog or stop zero the next
+  command ramps up from zero.
 - Idle until the ``start`` service (std_srvs/Trigger) or ``autostart``; ``stop`` halts. While
   idle or stopped every geometry is answered with a zero command.
 - Converged: zero velocity and one "converged" log line.
@@ -34,21 +34,18 @@ from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from ..core import params
-from ..core.p3dx import VelocityLimits, saturate
-from ..core.switching import SwitchingController
+from ..core.p3dx import VelocityLimits
+from ..core.servo import ServoLoop
 from . import conversions as conv
 from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
                      run_node, steady_clock)
 
 LOG_THROTTLE_S = 2.0
-# ServoOutput.phase -> layouts.SERVO_PHASES
-PHASES = {'idle': 'idle', 'pre_phase': 'pre', 'main': 'tracking', 'final': 'final',
-          'converged': 'final', 'stopped': 'stopped'}
 _LIMITS = VelocityLimits()
 
 
 class ControllerNode(Node):
-    """Thin shell over ``core.switching.SwitchingController``."""
+    """Thin shell over ``core.servo.ServoLoop``."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('switching_controller', **kwargs)
@@ -72,13 +69,11 @@ class ControllerNode(Node):
         self.limits = VelocityLimits(**lim)
         self.alpha_from_info = False
         self.diag = Diagnostics(self)
-        self.ctrl = self._make_controller()
-        self.started = False
+        cfg = self.params.configs()
+        self.loop = ServoLoop(cfg['controller'], cfg['policy'], self.alpha_x, self.limits)
         self.converged_logged = False
         self.prev_cmd = (0.0, 0.0)
         self.prev_cmd_time: Optional[int] = None  # node clock, ns (for the watchdog)
-        self.prev_stamp: Optional[float] = None  # source stamp of the last command (servo dt)
-        self.frame_dt = 0.1  # s, the last positive stamp difference: dt after a gap
         self.last_geometry_time: Optional[int] = None
         self.stale = False
 
@@ -100,14 +95,13 @@ class ControllerNode(Node):
             self.diag.set_state(Diagnostics.OK, 'idle: waiting for the start service')
 
     # -- configuration ----------------------------------------------------------------------
-    def _make_controller(self, flat: Optional[dict] = None) -> SwitchingController:
-        cfg = (params.configs_from_flat(flat) if flat is not None
-               else self.params.configs())
-        return SwitchingController(cfg['controller'], self.alpha_x, cfg['policy'])
+    @property
+    def started(self) -> bool:
+        return self.loop.started
 
     def _on_params(self, flat: dict) -> None:
-        # a new gain set restarts the servo (the trajectories were planned with the old one)
-        self.ctrl = self._make_controller(flat)
+        cfg = params.configs_from_flat(flat)
+        self.loop.reconfigure(cfg['controller'], cfg['policy'])
         self.get_logger().info('parameters changed: controller rebuilt')
 
     def _on_info(self, msg: CameraInfo) -> None:
@@ -121,16 +115,12 @@ class ControllerNode(Node):
         if alpha != self.alpha_x or not self.alpha_from_info:
             self.alpha_x, self.alpha_from_info = alpha, True
             self.get_logger().info(f'alpha_x = {alpha:.3f} px from camera_info')
-            if not self.started:  # never change the gains of a running servo
-                self.ctrl = self._make_controller()
+            self.loop.set_alpha(alpha)  # never changes the gains of a running servo
 
     # -- services ----------------------------------------------------------------------------
     def _start(self) -> None:
-        self.ctrl = self._make_controller()
-        self.started = True
+        self.loop.start()
         self.converged_logged = False
-        # prev_cmd / prev_cmd_time stay those of the last command published (the zeros that
-        # answered the frames before the start), so the first dt is one frame, as all others
         self.diag.set_state(Diagnostics.OK, 'servoing')
         self.get_logger().info('servo started')
 
@@ -142,7 +132,7 @@ class ControllerNode(Node):
 
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
-        self.started = False
+        self.loop.stop()
         self.publish_zero()
         self.diag.set_state(Diagnostics.OK, 'stopped by the stop service')
         self.get_logger().info('servo stopped')
@@ -161,29 +151,9 @@ class ControllerNode(Node):
 
     def publish_zero(self) -> None:
         self._publish_cmd(0.0, 0.0)
-        self.prev_stamp = None  # not a command of the servo clock: ramp from zero afterwards
+        self.loop.halted()  # not a command of the servo clock: ramp from zero afterwards
 
-    def _servo_dt(self, stamp: float) -> float:
-        if self.prev_stamp is not None and stamp > self.prev_stamp:
-            self.frame_dt = stamp - self.prev_stamp
-        self.prev_stamp = stamp
-        return self.frame_dt
-
-    def _publish_state(self, stamp: float, out: Any, v: float, w: float) -> None:
-        t0 = self.ctrl.t0
-        state = {'stamp': stamp, 't_servo': 0.0 if t0 is None else stamp - t0,
-                 'v': v, 'w': w, 'converged': False, 'delta': -1, 'phase': 'idle'}
-        if out is not None:
-            state.update(out.measured)
-            state.update(out.desired)
-            state['delta'] = int(out.delta)
-            state['phase'] = PHASES.get(out.phase, 'tracking')
-            state['converged'] = bool(out.converged)
-        elif not self.started and self.ctrl.t0 is not None:
-            state['phase'] = 'stopped'
-        state = {k: (float('nan') if isinstance(val, float) and not math.isfinite(val)
-                     and k not in ('stamp', 't_servo', 'v', 'w') else val)
-                 for k, val in state.items()}
+    def _publish_state(self, state: dict) -> None:
         self.state_pub.publish(conv.state_to_msg(state))
 
     # -- the loop ----------------------------------------------------------------------------
@@ -202,25 +172,20 @@ class ControllerNode(Node):
             self.stale = False
             self.get_logger().info('geometry is back: servo resumes on the servo clock')
             self.diag.set_state(Diagnostics.OK, 'servoing' if self.started else 'idle')
-        dt = self._servo_dt(g.stamp)
-        if not self.started:
-            self._publish_cmd(0.0, 0.0, conv.sec_to_stamp(g.stamp))
-            self._publish_state(g.stamp, None, 0.0, 0.0)
-            return
-        out = self.ctrl.step(g.stamp, g)
-        v, w = saturate(out.v, out.w, self.prev_cmd[0], self.prev_cmd[1], dt, self.limits)
-        if out.converged:
-            v, w = 0.0, 0.0
+        v, w, state, out = self.loop.step(g)
+        if out is None:  # not started: every frame is answered with a zero
+            pass
+        elif out.converged:
             if not self.converged_logged:
                 self.converged_logged = True
-                self.get_logger().info(f'converged at t_servo = {g.stamp - self.ctrl.t0:.2f} s')
+                self.get_logger().info(f'converged at t_servo = {state["t_servo"]:.2f} s')
                 self.diag.set_state(Diagnostics.OK, 'converged')
         elif out.delta < 0:
             self.diag.count('frames_without_model')
             self.get_logger().warn(f'no valid model, robot stopped: {out.reason}',
                                    throttle_duration_sec=LOG_THROTTLE_S)
         self._publish_cmd(v, w, conv.sec_to_stamp(g.stamp))
-        self._publish_state(g.stamp, out, v, w)
+        self._publish_state(state)
 
     def _watchdog(self) -> None:
         if self.last_geometry_time is None:
@@ -244,7 +209,7 @@ class ControllerNode(Node):
     def _publish_diag_values(self) -> None:
         self.diag.set_value('started', self.started)
         self.diag.set_value('alpha_x', f'{self.alpha_x:.3f}')
-        self.diag.set_value('delta', self.ctrl.delta)
+        self.diag.set_value('delta', self.loop.ctrl.delta)
 
     def destroy_node(self) -> None:
         try:

@@ -2,8 +2,7 @@
 
 replay
     Open loop: the bag's ``camera/image_raw`` frames go through the same core pipeline as
-    the nodes (``FeatureMatcher`` -> ``TwoViewEstimator`` -> ``SwitchingController`` ->
-    ``p3dx.saturate``), with the intrinsics of the bag's ``camera/camera_info`` and the
+    the nodes (``FeatureMatcher`` -> ``TwoViewEstimator`` -> ``core.servo.ServoLoop``), with the intrinsics of the bag's ``camera/camera_info`` and the
     settings of the params YAML (the node sections ``feature_matcher``, ``model_estimator``,
     ``switching_controller`` over ``/**``, as the nodes read them). Writes under ``--out``:
     ``bag/`` (a rosbag2 directory with the replayed ``cmd_vel``, ``servo/state`` and
@@ -19,10 +18,9 @@ replay
     ``idle``), at the first frame when the bag has no servo/state; frames before the start
     are answered with zero velocity, as the controller node answers them.
 
-    Time rule (``ServoLoop``, shared with the controller node's logic): servo time is the
-    frame's header stamp; saturation's dt is the time between consecutive commands, here
-    between frame stamps (what the node's clock gives under ``use_sim_time`` in a lockstep
-    simulation, where /clock stands at the frame's stamp while the frame is processed).
+    Time rule (``core.servo.ServoLoop``, the controller node's own step): servo time is the
+    frame's header stamp, and saturation's dt is the time between consecutive frame stamps,
+    so a replay reproduces a live run whatever clock the robot ran on.
 
     Recorded commands are read from ``servo/state`` (one per answered frame, keyed by the
     frame stamp, v and w as published on cmd_vel); without it, from ``cmd_vel``: the first
@@ -62,8 +60,8 @@ from ..core.camera import PinholeCamera
 from ..core.estimation import TwoViewEstimator
 from ..core.features import FeatureMatcher
 from ..core.geometry_types import TwoViewGeometry
-from ..core.p3dx import VelocityLimits, saturate
-from ..core.switching import SwitchingController
+from ..core.p3dx import VelocityLimits
+from ..core.servo import ServoLoop
 
 IMAGE = '/camera/image_raw'
 CAMERA_INFO = '/camera/camera_info'
@@ -88,85 +86,6 @@ RECORD_TOPICS = ('camera/image_raw:sensor_msgs/msg/Image',
 
 class ReplayError(Exception):
     """The bag lacks what a replay or a plot needs."""
-
-
-# ----------------------------------------------------------------------------------------------
-# The controller node's per-geometry step, without ROS (proposed for core: see the report)
-
-# ServoOutput.phase -> layouts.SERVO_PHASES, as nodes.controller_node.PHASES
-PHASES = {'idle': 'idle', 'pre_phase': 'pre', 'main': 'tracking', 'final': 'final',
-          'converged': 'final', 'stopped': 'stopped'}
-_REQUIRED = ('stamp', 't_servo', 'v', 'w')
-
-
-def servo_dt(prev_ns: Optional[int], now_ns: int) -> float:
-    """Saturation dt (s) between the previous command and now; 0 for the first command."""
-    return 0.0 if prev_ns is None else max(int(now_ns) - int(prev_ns), 0) * 1e-9
-
-
-class ServoLoop:
-    """What ``switching_controller`` does with each geometry message, minus the messages.
-
-    ``step(g, now_ns)``: servo time ``g.stamp`` (the source image stamp, seconds); ``now_ns``
-    the clock that times saturation (the node's clock there, the frame stamp in a replay).
-    Before ``start()`` every geometry is answered with zero velocity and an ``idle`` state.
-    Returns (v, w, servo-state dict in the ``layouts`` servo-state names).
-    """
-
-    def __init__(self, controller_cfg: Any, policy_cfg: Any, alpha_x: float,
-                 limits: VelocityLimits = VelocityLimits()) -> None:
-        self.controller_cfg = controller_cfg
-        self.policy_cfg = policy_cfg
-        self.alpha_x = float(alpha_x)
-        self.limits = limits
-        self.ctrl = self._make()
-        self.started = False
-        self.prev_cmd = (0.0, 0.0)
-        self.prev_cmd_ns: Optional[int] = None
-
-    def _make(self) -> SwitchingController:
-        return SwitchingController(self.controller_cfg, self.alpha_x, self.policy_cfg)
-
-    def set_alpha(self, alpha_x: float) -> None:
-        """Take new intrinsics before the start only (a running servo keeps its gains)."""
-        if not self.started and float(alpha_x) != self.alpha_x:
-            self.alpha_x = float(alpha_x)
-            self.ctrl = self._make()
-
-    def start(self) -> None:
-        self.ctrl = self._make()
-        self.started = True
-
-    def _command(self, v: float, w: float, now_ns: int) -> None:
-        self.prev_cmd = (v, w)
-        self.prev_cmd_ns = int(now_ns)
-
-    def step(self, g: TwoViewGeometry, now_ns: int) -> tuple[float, float, dict]:
-        if not self.started:
-            self._command(0.0, 0.0, now_ns)
-            return 0.0, 0.0, self.state(g.stamp, None, 0.0, 0.0)
-        out = self.ctrl.step(g.stamp, g)
-        dt = servo_dt(self.prev_cmd_ns, now_ns)
-        v, w = saturate(out.v, out.w, self.prev_cmd[0], self.prev_cmd[1], dt, self.limits)
-        if out.converged:
-            v, w = 0.0, 0.0
-        self._command(v, w, now_ns)
-        return v, w, self.state(g.stamp, out, v, w)
-
-    def state(self, stamp: float, out: Any, v: float, w: float) -> dict:
-        t0 = self.ctrl.t0
-        s = {'stamp': stamp, 't_servo': 0.0 if t0 is None else stamp - t0, 'v': v, 'w': w,
-             'converged': False, 'delta': -1, 'phase': 'idle'}
-        if out is not None:
-            s.update(out.measured)
-            s.update(out.desired)
-            s['delta'] = int(out.delta)
-            s['phase'] = PHASES.get(out.phase, 'tracking')
-            s['converged'] = bool(out.converged)
-        elif not self.started and t0 is not None:
-            s['phase'] = 'stopped'
-        return {k: (math.nan if isinstance(x, float) and not math.isfinite(x)
-                    and k not in _REQUIRED else x) for k, x in s.items()}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -198,8 +117,7 @@ def read_image_file(path: str) -> tuple[np.ndarray, bool]:
 
 def load_node_configs(params_path: Optional[str]) -> tuple[dict, VelocityLimits]:
     """Config dataclasses per section as each node would see them, and the limits."""
-    from ..cli import default_params_path
-    from ..core.params import build, load_params_file
+    from ..core.params import build, default_params_path, load_params_file
     path = params_path or default_params_path()
     configs = {}
     flat_ctrl: dict = {}
@@ -258,7 +176,7 @@ def replay_frames(frames: Iterable[tuple[int, np.ndarray, bool]],
         tgt = np.asarray(m.target_px, np.float32)
         stamp = layouts.stamp_to_sec(*layouts.ns_to_stamp(stamp_ns))
         g = estimator(cur, tgt, stamp)
-        v, w, state = loop.step(g, stamp_ns)
+        v, w, state, _ = loop.step(g)
         yield ReplayedFrame(stamp_ns, g, v, w, state)
 
 

@@ -1,0 +1,86 @@
+"""The per-frame servo step shared by the controller node and the offline replay.
+
+One place for what happens to each geometry: the servo clock is the geometry's source image
+stamp (seconds), so a live run, a lockstep simulation and a replay of its bag compute the same
+commands; saturation to the robot's limits happens inside :class:`SwitchingController` on that
+clock. Before :meth:`ServoLoop.start` every frame is answered with zero velocity.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Optional
+
+from .geometry_types import TwoViewGeometry
+from .p3dx import VelocityLimits
+from .switching import ServoOutput, SwitchingController
+
+# ServoOutput.phase -> the phase names of the servo/state layout (layouts.SERVO_PHASES)
+PHASES = {'idle': 'idle', 'pre_phase': 'pre', 'main': 'tracking', 'final': 'final',
+          'converged': 'final', 'stopped': 'stopped'}
+REQUIRED_FINITE = ('stamp', 't_servo', 'v', 'w')
+
+
+class ServoLoop:
+    """A :class:`SwitchingController` with start/stop and the servo/state record."""
+
+    def __init__(self, controller_cfg: Any, policy_cfg: Any, alpha_x: float,
+                 limits: VelocityLimits = VelocityLimits()) -> None:
+        self.controller_cfg = controller_cfg
+        self.policy_cfg = policy_cfg
+        self.alpha_x = float(alpha_x)
+        self.limits = limits
+        self.ctrl = self._make()
+        self.started = False
+
+    def _make(self) -> SwitchingController:
+        return SwitchingController(self.controller_cfg, self.alpha_x, self.policy_cfg,
+                                   self.limits)
+
+    def reconfigure(self, controller_cfg: Any, policy_cfg: Any) -> None:
+        """New gains restart the servo: its trajectories were planned with the old ones."""
+        self.controller_cfg, self.policy_cfg = controller_cfg, policy_cfg
+        self.ctrl = self._make()
+
+    def set_alpha(self, alpha_x: float) -> bool:
+        """Take new intrinsics before the start only (a running servo keeps its gains)."""
+        if self.started or float(alpha_x) == self.alpha_x:
+            return False
+        self.alpha_x = float(alpha_x)
+        self.ctrl = self._make()
+        return True
+
+    def start(self) -> None:
+        self.ctrl = self._make()
+        self.started = True
+
+    def stop(self) -> None:
+        self.started = False
+        self.halted()
+
+    def halted(self) -> None:
+        """The robot was stopped from outside (watchdog, stop service): ramp up from zero."""
+        self.ctrl.last_cmd = (0.0, 0.0)
+        self.ctrl._t_prev = None
+
+    def step(self, g: TwoViewGeometry) -> tuple[float, float, dict, Optional[ServoOutput]]:
+        """(v, w, servo-state dict, controller output or None before the start)."""
+        if not self.started:
+            return 0.0, 0.0, self.state(g.stamp, None, 0.0, 0.0), None
+        out = self.ctrl.step(g.stamp, g)
+        v, w = (0.0, 0.0) if out.converged else (out.v, out.w)
+        return v, w, self.state(g.stamp, out, v, w), out
+
+    def state(self, stamp: float, out: Optional[ServoOutput], v: float, w: float) -> dict:
+        t0 = self.ctrl.t0
+        s = {'stamp': stamp, 't_servo': 0.0 if t0 is None else stamp - t0, 'v': v, 'w': w,
+             'converged': False, 'delta': -1, 'phase': 'idle'}
+        if out is not None:
+            s.update(out.measured)
+            s.update(out.desired)
+            s['delta'] = int(out.delta)
+            s['phase'] = PHASES.get(out.phase, 'tracking')
+            s['converged'] = bool(out.converged)
+        elif not self.started and t0 is not None:
+            s['phase'] = 'stopped'
+        return {k: (math.nan if isinstance(x, float) and not math.isfinite(x)
+                    and k not in REQUIRED_FINITE else x) for k, x in s.items()}
