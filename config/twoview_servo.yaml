@@ -18,7 +18,7 @@
       pre_phase: true
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late
-      e_singular_px: 2.0    # px, |e_cx| under which L_F counts as singular
+      e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular
       converge_h13_px: 1.0
       converge_h33: 0.002
       converge_hold_s: 2.0
@@ -30,7 +30,7 @@
       min_dwell_s: 1.0
       final_fraction: 0.9   # homography from final_fraction * T2 on (Prop. 6.3)
     estimator:
-      f_method: magsac      # planar | magsac | ransac | lmeds | usac_default | usac_accurate
+      f_method: planar      # planar | magsac | ransac | lmeds | usac_default | usac_accurate
       f_threshold_px: 1.5
       h_method: magsac
       h_threshold_px: 2.5
@@ -47,6 +47,7 @@
       grid_rows: 1
       grid_cols: 1
       min_target_features: 8
+      orb_n_levels: 3       # measured (bench): 3 pyramid levels halve the epipole error here
 
 # Per-node settings (the nodes of twoview_servo_ros.nodes). A node section beats a plain
 # `-p name:=value` on the command line (that is a /** value); override these with

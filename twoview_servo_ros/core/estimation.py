@@ -132,7 +132,10 @@ def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
         return None, np.zeros(n, bool)
     # Scale rows for conditioning: u, v ~ 1 after dividing by the mean radius.
     s = max(float(np.sqrt((np.concatenate([cur, tgt]) ** 2).sum(axis=1).mean())), 1e-9)
-    A = _planar_rows(cur / s, tgt / s)
+    cs, ts = cur / s, tgt / s
+    A = _planar_rows(cs, ts)
+    xt = np.column_stack([ts, np.ones(n)])
+    xc = np.column_stack([cs, np.ones(n)])
     best_mask, best_count, best_cost = np.zeros(n, bool), 0, np.inf
     batch = 64
     it = 0
@@ -141,15 +144,25 @@ def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
         m = min(batch, max_iters - it)
         idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(m)])
         _, _, vt = np.linalg.svd(A[idx])            # (m, 4, 4)
-        params = vt[:, -1, :]                        # null vectors (m, 4)
-        for p in params:
-            F = _planar_F(p)
-            d = sampson_distance(F, cur / s, tgt / s) * s
-            inl = d < threshold
-            cnt = int(inl.sum())
-            cost = float(np.minimum(d, threshold).sum()) if cnt else np.inf
-            if cnt > best_count or (cnt == best_count and cost < best_cost):
-                best_mask, best_count, best_cost = inl, cnt, cost
+        a, b, c, d = vt[:, -1, :].T                  # null vectors, (m,) each
+        # Sampson distance of every point under every hypothesis at once, in closed form for
+        # F = [[0, a, 0], [b, 0, c], [0, d, 0]]: F x_t and F^T x_c
+        fx0 = a[:, None] * xt[None, :, 1]
+        fx1 = b[:, None] * xt[None, :, 0] + c[:, None]
+        fx2 = d[:, None] * xt[None, :, 1]
+        ft0 = b[:, None] * xc[None, :, 1]
+        ft1 = a[:, None] * xc[None, :, 0] + d[:, None]
+        num = xc[None, :, 0] * fx0 + xc[None, :, 1] * fx1 + fx2
+        den = fx0 ** 2 + fx1 ** 2 + ft0 ** 2 + ft1 ** 2
+        with np.errstate(divide='ignore', invalid='ignore'):
+            dist = np.abs(num) / np.sqrt(den) * s    # (m, n) pixels
+        inl = dist < threshold
+        cnt = inl.sum(axis=1)
+        cost = np.where(cnt > 0, np.minimum(dist, threshold).sum(axis=1), np.inf)
+        # the first hypothesis with the most inliers, then the lowest truncated cost
+        k = int(np.lexsort((np.arange(m), cost, -cnt))[0])
+        if cnt[k] > best_count or (cnt[k] == best_count and cost[k] < best_cost):
+            best_mask, best_count, best_cost = inl[k], int(cnt[k]), float(cost[k])
         it += m
         w = best_count / n
         if 0.0 < w < 1.0:
@@ -159,7 +172,6 @@ def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
     if best_count < 3:
         return None, best_mask
     mask = best_mask
-    cs, ts = cur / s, tgt / s
     weights = np.ones(n)
     for _ in range(5):
         # Sampson-weighted least squares on the inliers: the algebraic residual divided by

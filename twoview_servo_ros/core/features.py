@@ -61,7 +61,7 @@ class MatcherConfig:
     min_target_features: int = 8
     mono: str = 'luma'
     orb_scale_factor: float = 1.2
-    orb_n_levels: int = 8
+    orb_n_levels: int = 3  # measured by `twoview-servo bench`: better epipoles than 8
     orb_fast_threshold: int = 20
     sift_contrast_threshold: float = 0.04
 
@@ -272,10 +272,13 @@ class FeatureMatcher:
             return Matches.empty(n_cur, n_tgt)
         qi, ti, dist, score = self._ratio_matches(desc, self._target_desc)
         if self.config.cross_check and qi.size:
-            back = self._bf.match(self._target_desc, desc)
+            # back-match only the target keypoints the ratio test chose: the same result as
+            # matching all of them, at a fraction of the cost
+            chosen = np.unique(ti)
+            back = self._bf.match(self._target_desc[chosen], desc)
             best_cur = np.full(n_tgt, -1, np.int64)
             for m in back:
-                best_cur[m.queryIdx] = m.trainIdx
+                best_cur[chosen[m.queryIdx]] = m.trainIdx
             keep = best_cur[ti] == qi
             qi, ti, dist, score = qi[keep], ti[keep], dist[keep], score[keep]
         order = np.lexsort((ti, qi, dist, score))
