@@ -11,7 +11,7 @@ from twoview_servo_ros.core.frames import Pose2D
 from twoview_servo_ros.core.geometry_types import TwoViewGeometry
 from twoview_servo_ros.core.models import epipoles, homography
 from twoview_servo_ros.core.p3dx import VelocityLimits, saturate
-from twoview_servo_ros.core.switching import (HOMOGRAPHY, NO_MODEL, PolicyConfig,
+from twoview_servo_ros.core.switching import (HOMOGRAPHY, NO_MODEL,
                                               SwitchingController, schedule_policy)
 from twoview_servo_ros.core.synthetic import SynthConfig, run_synthetic
 from twoview_servo_ros.core.trajectories import (EpipolarTrajectory, HomographyTrajectory,

@@ -41,6 +41,7 @@ T0_NS = 1_000 * 1_000_000_000
 PERIOD_NS = 500_000_000
 A_MAX = 0.05
 
+
 def texture(seed: int, shape=(480, 640)) -> np.ndarray:
     rng = np.random.default_rng(seed)
     img = np.full((*shape, 3), 110, np.uint8)

@@ -17,7 +17,6 @@ import numpy as np
 from .core.frames import Pose2D
 from .core.metrics import success
 from .core.params import configs_from_flat, default_params_path, load_params_file
-from .core.switching import PolicyConfig
 
 PAPER_STARTS = ((-2.0, -10.0, -20.0), (-8.0, -20.0, -10.0), (5.0, -15.0, 5.0))
 REAL_START = (1.0, -3.0, 0.0)

@@ -14,13 +14,12 @@ switch, so (v, w) is continuous, and zero at the end, so the final values are th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
 
 from .geometry_types import TwoViewGeometry
-from .models import psi_phi_from_homography
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
@@ -50,12 +49,14 @@ class ControllerConfig:
     h13_T1_ratio: float = -2.0 / 3.0
     h13_goal: str = 'psi'
     h13_psi_gain: float = 2.0
+    h13_taper: bool = True
     pre_phase: bool = True
     psi_min_deg: float = 0.5
     psi_filter: float = 0.5
     blend_s: float = 8.0
     horizon_min_s: float = 20.0
-    e_singular_px: float = 2.0
+    e_singular_px: float = 10.0
+    output_filter: float = 1.0
     converge_h13_px: float = 1.0
     converge_h33: float = 0.002
     converge_hold_s: float = 2.0
@@ -88,6 +89,8 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
     if not (math.isfinite(c.h13_psi_gain) and c.h13_psi_gain > 1.0):
         errs.append(f'h13_psi_gain must be > 1 (the robot must head past the line of sight), '
                     f'got {c.h13_psi_gain!r}')
+    if not (0.0 < c.output_filter <= 1.0):
+        errs.append(f'output_filter must be in (0, 1], got {c.output_filter!r}')
     if not (0.0 < c.psi_filter <= 1.0):
         errs.append(f'psi_filter must be in (0, 1], got {c.psi_filter!r}')
     return errs
@@ -224,14 +227,20 @@ class HomographyController(_Tracker):
         self.traj: Optional[HomographyTrajectory] = None
         self.psi = float('nan')
         self.psi_dot = 0.0
+        self.psi_source = ''
         self._psi_t: Optional[float] = None
 
-    def update_psi(self, t: float, psi: float) -> None:
-        """Low-pass psi(t) (from the images) and its rate, the input of eq. 10."""
+    def update_psi(self, t: float, psi: float, source: str = '') -> None:
+        """Low-pass psi(t) (from the images) and its rate, the input of eq. 10.
+
+        A change of source restarts the filter at the new value with zero rate.
+        """
         if not math.isfinite(psi):
             return
-        if self._psi_t is None or not math.isfinite(self.psi):
+        if (self._psi_t is None or not math.isfinite(self.psi)
+                or source != self.psi_source):
             self.psi, self.psi_dot, self._psi_t = psi, 0.0, t
+            self.psi_source = source
             return
         dt = t - self._psi_t
         if dt <= 0:
@@ -247,7 +256,8 @@ class HomographyController(_Tracker):
         self.traj = HomographyTrajectory.plan(
             t, m.h13, m.h33, self.psi, c.T1 if T1 is None else T1, c.T2 if T2 is None else T2,
             c.pre_phase, c.h13_T1_ratio, math.radians(c.psi_min_deg),
-            goal=c.h13_goal, psi_gain=c.h13_psi_gain, alpha_x=self.alpha)
+            goal=c.h13_goal, psi_gain=c.h13_psi_gain, alpha_x=self.alpha,
+            taper=c.h13_taper, min_gain=c.h13_goal == 'psi', taper_s=c.horizon_min_s)
         self.started = True
 
     def outputs(self, m: Measurement) -> np.ndarray:

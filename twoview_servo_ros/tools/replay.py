@@ -2,7 +2,8 @@
 
 replay
     Open loop: the bag's ``camera/image_raw`` frames go through the same core pipeline as
-    the nodes (``FeatureMatcher`` -> ``TwoViewEstimator`` -> ``core.servo.ServoLoop``), with the intrinsics of the bag's ``camera/camera_info`` and the
+    the nodes (``FeatureMatcher`` -> ``TwoViewEstimator`` -> ``core.servo.ServoLoop``),
+    with the intrinsics of the bag's ``camera/camera_info`` and the
     settings of the params YAML (the node sections ``feature_matcher``, ``model_estimator``,
     ``switching_controller`` over ``/**``, as the nodes read them). Writes under ``--out``:
     ``bag/`` (a rosbag2 directory with the replayed ``cmd_vel``, ``servo/state`` and

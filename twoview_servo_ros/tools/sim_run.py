@@ -35,19 +35,12 @@ from typing import Any, Optional
 import numpy as np
 
 from ..core import params as core_params
+from ..core.params import default_params_path
 from ..core.frames import Pose2D, ros_to_paper
 from ..core.metrics import summarise
 
 CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
 _FLOAT = r'([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)'
-
-
-def default_params_path() -> Path:
-    """The package params file (``core.params.default_params_path``)."""
-    path = core_params.default_params_path()
-    if path is None:
-        raise ValueError('no config/twoview_servo.yaml found: pass --params')
-    return Path(path)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -78,6 +71,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--setup-timeout', type=float, default=60.0,
                    help='wall seconds for the nodes to come up and the target to be taught')
     p.add_argument('--log-dir', default=None, help="keep the nodes' logs here")
+    p.add_argument('--record', metavar='DIR', default=None,
+                   help='record the run to this rosbag2 directory (bag_record, MCAP)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
 
 
@@ -344,9 +339,15 @@ def run(args: argparse.Namespace) -> int:
     procs: dict[str, subprocess.Popen] = {}
     files = []
     ev: Optional[Evaluator] = None
+    rec: Optional[subprocess.Popen] = None
     status = 1
     try:
         env = _child_env()
+        if args.record:
+            from . import replay
+            f = open(log_dir / 'bag_record.log', 'w')
+            files.append(f)
+            rec = replay.start_recorder(args.record, None, env, use_sim_time=True, stdout=f)
         for name, cmd in node_commands(args, params_file).items():
             f = open(log_dir / f'{name}.log', 'w')
             files.append(f)
@@ -416,6 +417,9 @@ def run(args: argparse.Namespace) -> int:
         if ev is not None:
             ev.close()
         codes = stop_children(procs)
+        if rec is not None:  # after the nodes, so the controller's final zero is recorded
+            from . import replay
+            replay.stop_recorder(rec)
         for f in files:
             f.close()
         bad = {n: c for n, c in codes.items() if c != 0}

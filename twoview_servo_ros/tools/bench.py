@@ -1,0 +1,1090 @@
+"""``twoview-servo bench``: speed and accuracy of the vision + control pipeline.
+
+What is measured (all in one run, so the figures share the machine's load):
+
+1. Frames. The PyBullet world (``--scene``, default mixed, seed 0) renders the target image at
+   (0, 0, 0) and ``--frames`` current images along a recorded approach: a smooth lane change
+   from (1, -3, 0 deg) to the target, ``x = x0 (1 - smoothstep(s))``, ``z = z0 (1 - s)``,
+   the heading along the path (0 at both ends, about 27 deg in the middle), ``s`` up to 0.97.
+2. Vision + control, one core. Two configurations process the same frames, from the
+   sensor_msgs/Image to the cmd_vel, ``--repeats`` times, interleaved:
+
+   - ``ours``: the params file's matcher and estimator (config/twoview_servo.yaml), the
+     target's features computed once, one grey conversion, the numpy message codecs;
+   - ``baseline``, as a tutorial writes it: SIFT, FLANN kd-tree knn with Lowe's ratio 0.7,
+     ``findFundamentalMat(FM_RANSAC, 3 px, 0.99)``, ``findHomography(RANSAC, 5 px)``, the
+     target's grey image and features recomputed for every frame.
+
+   Both feed the same ``SwitchingController`` (servo clock 10 Hz) and the same codecs.
+   ``per_frame_ms`` is the end-to-end time of a frame (median over the repeats, then median
+   and p99 over the frames); ``stages_ms`` the medians of image_conversion, detect_describe,
+   match, F, H (the robust fits alone; ``estimate_other`` is the rest of the estimator),
+   controller and message_encoding (matches and geometry encoded and decoded, the twist
+   encoded).
+3. Accuracy on the same frames: the estimated epipoles (e_cx, e_tx) and homography elements
+   (h13, h33) against the analytic planar-motion model (``core.models``; the plane is the
+   scene's dominant wall, ``d_pi / n_z = -wall_x``), median absolute errors over the frames
+   where the model is valid, and the fraction of valid frames. ``final_error_m`` is the
+   final distance to the target of a closed loop run with each configuration: ``--loop sim``
+   runs it in the PyBullet world in this process (10 Hz camera, the core objects the nodes
+   use), ``--loop synth`` in the synthetic point loop (``core.synthetic``) with each
+   configuration's estimator settings and, as pixel noise, the median RMS Sampson residual
+   its matches had on the bench frames.
+4. ROS: ``feature_matcher``, ``model_estimator`` and ``switching_controller`` (autostart,
+   TwistStamped) as separate processes; this process publishes the frames (rgb8) and
+   camera_info at each ``--rates`` value and measures the latency from the image stamp to the
+   arrival of the cmd_vel that carries it, the frames without a geometry (dropped), the
+   backlog (frames published after the one a cmd_vel answers, when it arrives), the latency
+   trend, and each node's peak RSS (VmHWM).
+5. Simulator: render fps at 640x480 and 320x240 (TinyRenderer, one core) and the real-time
+   factor of physics + rendering with a 10 Hz camera.
+
+``--profile`` adds cProfile's hottest functions of each configuration to the output.
+Timings are pinned to one core (``--cpu``); the ROS nodes run on ``--ros-cpus``.
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import dataclasses
+import json
+import math
+import os
+import pstats
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
+
+import cv2
+import numpy as np
+
+from .. import layouts
+from ..core import estimation, models
+from ..core.camera import PinholeCamera
+from ..core.estimation import EstimatorConfig, TwoViewEstimator
+from ..core.features import FeatureMatcher, to_grey
+from ..core.frames import Pose2D
+from ..core.geometry_types import TwoViewGeometry
+from ..core.params import configs_from_flat, default_params_path, load_params_file
+from ..core.switching import SwitchingController
+
+# The targets printed next to the figures (the issue's acceptance figures).
+TARGETS = {
+    'per_frame_median_ms': 15.0,     # vision + control at 640x480, one core
+    'speedup_vs_baseline': 3.0,      # at equal or better accuracy
+    'ros_latency_median_ms': 25.0,   # at 30 Hz, no backlog
+    'ros_latency_p99_ms': 50.0,
+    'sim_real_time_factor': 1.0,     # 10 Hz camera, 640x480
+}
+START = Pose2D(1.0, -3.0, 0.0)
+CAMERA_HZ = 10.0
+STAGES = ('image_conversion', 'detect_describe', 'match', 'F', 'H', 'estimate_other',
+          'controller', 'message_encoding')
+NODE_MODULES = {'matcher_node': 'feature_matcher', 'estimator_node': 'model_estimator',
+                'controller_node': 'switching_controller'}
+DEFAULT_DOMAIN_ID = 183
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    p = subparsers.add_parser('bench', help='speed and accuracy benchmark: ours against a '
+                              'tutorial baseline, the ROS nodes, the simulator',
+                              description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    p.set_defaults(func=run)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--json', default=None, help='write the results here')
+    p.add_argument('--frames', type=int, default=None,
+                   help='frames along the approach (default 60, quick 6)')
+    p.add_argument('--repeats', type=int, default=None,
+                   help='passes over the frames per configuration (default 3, quick 1)')
+    p.add_argument('--quick', action='store_true',
+                   help='a few frames, short ROS runs and a short synthetic loop (for tests)')
+    p.add_argument('--scene', default='mixed', help='planar | general | mixed')
+    p.add_argument('--seed', type=int, default=0, help='scene seed')
+    p.add_argument('--params', default=None, help='ROS 2 params YAML (default: the package '
+                   'config/twoview_servo.yaml)')
+    p.add_argument('--cpu', type=int, default=None,
+                   help='the core the timings run on (default: the last one allowed)')
+    p.add_argument('--loop', choices=('sim', 'synth', 'none'), default=None,
+                   help='closed loop for final_error_m (default sim, quick synth)')
+    p.add_argument('--loop-duration', type=float, default=None,
+                   help='simulated seconds of the closed loop (default 1.25 controller.T2, '
+                   'quick 10)')
+    p.add_argument('--no-ros', action='store_true', help='skip the ROS measurements')
+    p.add_argument('--rates', type=float, nargs='+', default=[30.0, 60.0],
+                   help='image rates (Hz) for the ROS measurements')
+    p.add_argument('--ros-duration', type=float, default=None,
+                   help='seconds of images per rate (default 15, quick 2)')
+    p.add_argument('--ros-cpus', default='all',
+                   help="cores of the node processes: 'all' (those this process may use), "
+                   "'same' (the timing core) or a list like 0,1")
+    p.add_argument('--domain-id', type=int, default=None,
+                   help=f'ROS_DOMAIN_ID (default: the environment, else {DEFAULT_DOMAIN_ID})')
+    p.add_argument('--no-sim', action='store_true', help='skip the simulator fps / RTF')
+    p.add_argument('--profile', action='store_true',
+                   help='add the cProfile hot spots of each configuration')
+    p.add_argument('--quiet', action='store_true', help='no progress lines on stderr')
+
+
+# ----------------------------------------------------------------------------------------------
+# Small helpers
+
+
+def stats(values: Sequence[float]) -> dict[str, float]:
+    """Median and p99 of ``values`` (NaN for none)."""
+    a = np.asarray([v for v in values if math.isfinite(v)], float)
+    if a.size == 0:
+        return {'median': float('nan'), 'p99': float('nan')}
+    return {'median': float(np.median(a)), 'p99': float(np.percentile(a, 99))}
+
+
+def _finite_or_none(x: Any) -> Any:
+    """JSON without NaN: non-finite floats become null."""
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite_or_none(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+class Log:
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.t0 = time.monotonic()
+
+    def __call__(self, msg: str) -> None:
+        if not self.quiet:
+            sys.stderr.write(f'[bench {time.monotonic() - self.t0:6.1f} s] {msg}\n')
+            sys.stderr.flush()
+
+
+def pin(cpus: set[int]) -> None:
+    """Pin this process (and OpenCV's thread pool) to ``cpus``."""
+    os.sched_setaffinity(0, cpus)
+    cv2.setNumThreads(len(cpus))
+
+
+def approach_poses(n: int, start: Pose2D = START, s_end: float = 0.97) -> list[Pose2D]:
+    """``n`` poses of a smooth lane change from ``start`` (heading 0) to the target.
+
+    ``x = x0 (1 - (3 s^2 - 2 s^3))``, ``z = z0 (1 - s)``, phi along the tangent (eq. 2:
+    ``dx = -sin(phi) v``, ``dz = cos(phi) v``), for ``s`` evenly in ``[0, s_end]``.
+    """
+    out = []
+    for s in np.linspace(0.0, s_end, max(n, 1)):
+        x = start.x * (1.0 - (3 * s * s - 2 * s ** 3))
+        z = start.z * (1.0 - s)
+        dx = -start.x * 6.0 * s * (1.0 - s)
+        dz = -start.z
+        out.append(Pose2D(float(x), float(z), math.atan2(-dx, dz)))
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Message codecs (rclpy messages when available, else the same layouts over bytes)
+
+
+class Codec:
+    """The per-frame messages of the node chain, encoded and decoded as the nodes do."""
+
+    def __init__(self) -> None:
+        try:
+            from std_msgs.msg import Header
+
+            from ..nodes import conversions
+        except ImportError:
+            self.conv = None
+            self.kind = 'layouts (rclpy absent)'
+        else:
+            self.conv = conversions
+            self.header = Header(frame_id='camera_optical_frame')
+            self.kind = 'rclpy messages'
+
+    def image_msg(self, rgb: np.ndarray) -> Any:
+        if self.conv is not None:
+            return self.conv.array_to_image_msg(rgb, 'rgb8', self.header)
+        return layouts.array_to_image_fields(rgb, 'rgb8')
+
+    def image_array(self, msg: Any) -> np.ndarray:
+        """Image message -> (H, W, 3) uint8 view, as the matcher node decodes it."""
+        if self.conv is not None:
+            return self.conv.image_msg_to_array(msg)
+        f = msg
+        return layouts.image_to_array(f['height'], f['width'], f['encoding'], f['step'],
+                                      f['data'], bool(f['is_bigendian']))
+
+    def matches(self, cur: np.ndarray, tgt: np.ndarray, score: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Encode the matches as the matcher publishes them and decode them as the estimator."""
+        if self.conv is not None:
+            msg = self.conv.matches_to_msg(self.header, cur, tgt, score)
+            c, t, _ = self.conv.matches_from_msg(msg)
+            return c, t
+        data, fields = layouts.matches_to_cloud_bytes(cur, tgt, score)
+        n = len(data) // layouts.MATCHES_POINT_STEP
+        c, t, _ = layouts.matches_from_cloud(fields, layouts.MATCHES_POINT_STEP, n, 1, data,
+                                             False)
+        return c, t
+
+    def geometry(self, g: TwoViewGeometry) -> TwoViewGeometry:
+        """Encode the geometry as the estimator publishes it and decode it as the controller."""
+        if self.conv is not None:
+            return self.conv.geometry_from_msg(self.conv.geometry_to_msg(g))
+        a = layouts.geometry_to_array(g)
+        return layouts.geometry_from_array(a, reason=g.reason)
+
+    def twist(self, v: float, w: float) -> None:
+        if self.conv is not None:
+            self.conv.twist_to_msg(v, w, True, self.header)
+
+
+# ----------------------------------------------------------------------------------------------
+# The two pipelines
+
+
+class Timer:
+    """Accumulates named stage times (ms) of one frame."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+
+    def add(self, name: str, dt_s: float) -> None:
+        self.ms[name] = self.ms.get(name, 0.0) + dt_s * 1e3
+
+    def wrap(self, name: str, fn: Callable) -> Callable:
+        def timed(*a, **kw):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **kw)
+            finally:
+                self.add(name, time.perf_counter() - t0)
+        return timed
+
+
+class _TimedCv2:
+    """``estimation``'s view of cv2 with findHomography timed as stage H."""
+
+    def __init__(self, timer: Timer) -> None:
+        self._timer = timer
+        self.findHomography = timer.wrap('H', cv2.findHomography)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(cv2, name)
+
+
+class StageProbes:
+    """Scoped instrumentation of ``core.estimation``: the robust F and H fits are timed.
+
+    The estimator's own code runs unchanged; only the module globals it calls through are
+    wrapped while the context is active, and restored afterwards.
+    """
+
+    NAMES = ('cv2', 'fit_planar_fundamental', '_opencv_fundamental')
+
+    def __init__(self, timer: Timer) -> None:
+        self.timer = timer
+        self.saved: dict[str, Any] = {}
+
+    def __enter__(self) -> 'StageProbes':
+        self.saved = {n: getattr(estimation, n) for n in self.NAMES}
+        estimation.cv2 = _TimedCv2(self.timer)
+        estimation.fit_planar_fundamental = self.timer.wrap('F', self.saved[
+            'fit_planar_fundamental'])
+        estimation._opencv_fundamental = self.timer.wrap('F', self.saved['_opencv_fundamental'])
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for n, v in self.saved.items():
+            setattr(estimation, n, v)
+
+
+class OursPipeline:
+    """The package's pipeline: target features once, grey once, numpy codecs."""
+
+    name = 'ours'
+
+    def __init__(self, configs: dict, camera: PinholeCamera, target_rgb: np.ndarray,
+                 codec: Codec) -> None:
+        self.configs = configs
+        self.camera = camera
+        self.codec = codec
+        self.matcher = FeatureMatcher(configs['matcher'])
+        self.n_target = self.matcher.set_target(target_rgb, True)
+        # detect() is shadowed on the instance so that match() calls it through the timer
+        self._timer = Timer()
+        detect = self.matcher.detect
+
+        def timed_detect(*a: Any, **kw: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return detect(*a, **kw)
+            finally:
+                self._timer.add('detect_describe', time.perf_counter() - t0)
+        self.matcher.detect = timed_detect  # type: ignore[method-assign]
+        self.describe = (f"{configs['matcher'].detector} n_features "
+                         f"{configs['matcher'].n_features}, ratio {configs['matcher'].ratio}, "
+                         f"cross_check {configs['matcher'].cross_check}; F "
+                         f"{configs['estimator'].f_method} {configs['estimator'].f_threshold_px}"
+                         f" px, H {configs['estimator'].h_method} "
+                         f"{configs['estimator'].h_threshold_px} px")
+        self.reset()
+
+    def reset(self) -> None:
+        self.estimator = TwoViewEstimator(self.camera, self.configs['estimator'])
+
+    def geometry(self, msg: Any, timer: Timer, stamp: float) -> TwoViewGeometry:
+        t0 = time.perf_counter()
+        rgb = self.codec.image_array(msg)
+        grey = to_grey(rgb, True, self.matcher.config.mono)
+        t1 = time.perf_counter()
+        timer.add('image_conversion', t1 - t0)
+        self._timer = timer
+        m = self.matcher.match(grey)
+        t2 = time.perf_counter()
+        timer.add('match', (t2 - t1) - timer.ms.get('detect_describe', 0.0) * 1e-3)
+        cur, tgt = self.codec.matches(m.current_px, m.target_px, m.score)
+        t3 = time.perf_counter()
+        timer.add('message_encoding', t3 - t2)
+        before = timer.ms.get('F', 0.0) + timer.ms.get('H', 0.0)
+        with StageProbes(timer):
+            g = self.estimator(cur, tgt, stamp)
+        t4 = time.perf_counter()
+        fh = timer.ms.get('F', 0.0) + timer.ms.get('H', 0.0) - before
+        timer.add('estimate_other', (t4 - t3) - fh * 1e-3)
+        return g
+
+
+class BaselinePipeline:
+    """A tutorial's pipeline: SIFT + FLANN + ratio test, RANSAC F and H, all per frame."""
+
+    name = 'baseline'
+    RATIO = 0.7
+    F_THRESHOLD_PX = 3.0
+    F_CONFIDENCE = 0.99
+    H_THRESHOLD_PX = 5.0
+
+    def __init__(self, configs: dict, camera: PinholeCamera, target_rgb: np.ndarray,
+                 codec: Codec) -> None:
+        self.configs = configs
+        self.camera = camera
+        self.codec = codec
+        self.target_msg = codec.image_msg(target_rgb)
+        self.sift = cv2.SIFT_create()
+        self.flann = cv2.FlannBasedMatcher(dict(algorithm=1, trees=5), dict(checks=50))
+        self.min_inliers = configs['estimator'].min_inliers
+        self.min_matches = configs['estimator'].min_matches
+        self.describe = (f'sift (all keypoints), FLANN kd-tree knn ratio {self.RATIO}, '
+                         f'F FM_RANSAC {self.F_THRESHOLD_PX} px conf {self.F_CONFIDENCE}, '
+                         f'H RANSAC {self.H_THRESHOLD_PX} px; target recomputed per frame')
+        self.n_target = len(self.sift.detect(to_grey(target_rgb), None))
+
+    def reset(self) -> None:
+        pass
+
+    def geometry(self, msg: Any, timer: Timer, stamp: float) -> TwoViewGeometry:
+        t0 = time.perf_counter()
+        img = self.codec.image_array(msg)
+        tgt_img = self.codec.image_array(self.target_msg)
+        grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        tgt_grey = cv2.cvtColor(tgt_img, cv2.COLOR_RGB2GRAY)
+        t1 = time.perf_counter()
+        timer.add('image_conversion', t1 - t0)
+        kp1, des1 = self.sift.detectAndCompute(grey, None)
+        kp2, des2 = self.sift.detectAndCompute(tgt_grey, None)
+        t2 = time.perf_counter()
+        timer.add('detect_describe', t2 - t1)
+        good = []
+        if des1 is not None and des2 is not None and len(kp1) >= 2 and len(kp2) >= 2:
+            for pair in self.flann.knnMatch(des1, des2, k=2):
+                if len(pair) == 2 and pair[0].distance < self.RATIO * pair[1].distance:
+                    good.append(pair[0])
+        cur = np.float32([kp1[m.queryIdx].pt for m in good]).reshape(-1, 2)
+        tgt = np.float32([kp2[m.trainIdx].pt for m in good]).reshape(-1, 2)
+        score = np.zeros(len(good), np.float32)
+        t3 = time.perf_counter()
+        timer.add('match', t3 - t2)
+        cur, tgt = self.codec.matches(cur, tgt, score)
+        t4 = time.perf_counter()
+        timer.add('message_encoding', t4 - t3)
+        g = self._estimate(cur, tgt, stamp, timer)
+        timer.add('estimate_other', (time.perf_counter() - t4)
+                  - (timer.ms.get('F', 0.0) + timer.ms.get('H', 0.0)) * 1e-3)
+        return g
+
+    def _estimate(self, cur: np.ndarray, tgt: np.ndarray, stamp: float, timer: Timer
+                  ) -> TwoViewGeometry:
+        n = len(cur)
+        if n < self.min_matches:
+            timer.add('F', 0.0)
+            timer.add('H', 0.0)
+            return TwoViewGeometry(stamp=stamp, n_matches=n, reason='too few matches')
+        c = self.camera.centred(cur)
+        t = self.camera.centred(tgt)
+        cv2.setRNGSeed(0)  # not in a tutorial; keeps the benchmark reproducible
+        t0 = time.perf_counter()
+        F, fmask = cv2.findFundamentalMat(t, c, cv2.FM_RANSAC, self.F_THRESHOLD_PX,
+                                          self.F_CONFIDENCE)
+        t1 = time.perf_counter()
+        H, hmask = cv2.findHomography(t, c, cv2.RANSAC, self.H_THRESHOLD_PX)
+        t2 = time.perf_counter()
+        timer.add('F', t1 - t0)
+        timer.add('H', t2 - t1)
+        kw: dict[str, Any] = {}
+        f_valid = h_valid = False
+        if F is not None and F.shape == (3, 3):
+            F = F / np.linalg.norm(F)
+            f_in = int(fmask.sum())
+            _, _, vt = np.linalg.svd(F)
+            e_t = vt[-1]
+            _, _, vt = np.linalg.svd(F.T)
+            e_c = vt[-1]
+            with np.errstate(divide='ignore', invalid='ignore'):
+                e_cx, e_tx = float(e_c[0] / e_c[2]), float(e_t[0] / e_t[2])
+            f_valid = f_in >= self.min_inliers and math.isfinite(e_cx) and math.isfinite(e_tx)
+            # the geometry layout carries the inlier residuals (the tutorial stops before)
+            m = fmask.ravel().astype(bool)
+            res = float(np.sqrt(np.mean(estimation.sampson_distance(F, c[m], t[m]) ** 2)))
+            f_valid = f_valid and math.isfinite(res)
+            kw.update(F=F, f_inliers=f_in, e_cx=e_cx if f_valid else math.nan,
+                      e_tx=e_tx if f_valid else math.nan,
+                      f_residual_px=res if f_valid else math.nan)
+            if not f_valid:
+                kw['F'] = np.full((3, 3), np.nan)
+        if H is not None and H.shape == (3, 3) and abs(H[1, 1]) > 1e-12:
+            H = H / H[1, 1]
+            h_in = int(hmask.sum())
+            m = hmask.ravel().astype(bool)
+            res = float(np.sqrt(np.mean(estimation.transfer_error(H, c[m], t[m]) ** 2)))
+            h_valid = h_in >= self.min_inliers and H[2, 2] > 0 and math.isfinite(res)
+            kw.update(H=H if h_valid else np.full((3, 3), np.nan), h_inliers=h_in,
+                      h_residual_px=res if h_valid else math.nan)
+        return TwoViewGeometry(stamp=stamp, n_matches=n, f_valid=f_valid, h_valid=h_valid,
+                               **kw)
+
+
+def process_frame(pipe: Any, ctrl: SwitchingController, msg: Any, t: float,
+                  timer: Timer) -> tuple[TwoViewGeometry, float]:
+    """One frame, image message to cmd_vel; returns the geometry and the wall time (ms)."""
+    codec = pipe.codec
+    t0 = time.perf_counter()
+    g = pipe.geometry(msg, timer, t)
+    t1 = time.perf_counter()
+    g2 = codec.geometry(g)
+    t2 = time.perf_counter()
+    out = ctrl.step(t, g2)
+    t3 = time.perf_counter()
+    codec.twist(out.v, out.w)
+    t4 = time.perf_counter()
+    timer.add('message_encoding', (t2 - t1) + (t4 - t3))
+    timer.add('controller', t3 - t2)
+    return g, (t4 - t0) * 1e3
+
+
+def make_controller(configs: dict, camera: PinholeCamera) -> SwitchingController:
+    return SwitchingController(configs['controller'], camera.alpha_x, configs['policy'])
+
+
+def frame_errors(g: TwoViewGeometry, pose: Pose2D, camera: PinholeCamera,
+                 d_over_nz: Optional[float]) -> dict[str, float]:
+    """Absolute errors of the estimated outputs against the analytic model (NaN if invalid)."""
+    e_cx, e_tx = models.epipoles(pose, camera.alpha_x)
+    out = {'e_cx_px': math.nan, 'e_tx_px': math.nan, 'h13_px': math.nan, 'h33': math.nan}
+    if g.f_valid:
+        out['e_cx_px'] = abs(g.e_cx - e_cx)
+        out['e_tx_px'] = abs(g.e_tx - e_tx)
+    if g.h_valid and d_over_nz is not None:
+        h13, h33 = models.homography_elements(pose, d_over_nz, camera.alpha_x)
+        out['h13_px'] = abs(g.h13 - h13)
+        out['h33'] = abs(g.h33 - h33)
+    return out
+
+
+def accuracy_summary(rows: list[dict], geoms: list[TwoViewGeometry]) -> dict[str, Any]:
+    acc: dict[str, Any] = {}
+    for key in ('e_cx_px', 'e_tx_px', 'h13_px', 'h33'):
+        vals = [r[key] for r in rows if math.isfinite(r[key])]
+        acc[f'{key}_median_abs_error'] = float(np.median(vals)) if vals else math.nan
+    n = max(len(geoms), 1)
+    acc['f_valid_fraction'] = sum(g.f_valid for g in geoms) / n
+    acc['h_valid_fraction'] = sum(g.h_valid for g in geoms) / n
+    acc['matches_median'] = float(np.median([g.n_matches for g in geoms])) if geoms else 0.0
+    acc['f_inliers_median'] = float(np.median([g.f_inliers for g in geoms])) if geoms else 0.0
+    acc['h_inliers_median'] = float(np.median([g.h_inliers for g in geoms])) if geoms else 0.0
+    res = [g.f_residual_px for g in geoms if g.f_valid and math.isfinite(g.f_residual_px)]
+    acc['f_residual_px_median'] = float(np.median(res)) if res else math.nan
+    return acc
+
+
+def run_pipelines(pipes: Sequence[Any], msgs: Sequence[Any], poses: Sequence[Pose2D],
+                  configs: dict, camera: PinholeCamera, d_over_nz: Optional[float],
+                  repeats: int, log: Log) -> dict[str, dict]:
+    """Each pipeline over all frames ``repeats`` times, interleaved; timings and accuracy."""
+    per_frame = {p.name: np.full((repeats, len(msgs)), np.nan) for p in pipes}
+    stages = {p.name: {s: np.full((repeats, len(msgs)), np.nan) for s in STAGES} for p in pipes}
+    geoms: dict[str, list] = {p.name: [] for p in pipes}
+    for r in range(repeats):
+        for p in pipes:
+            p.reset()
+            ctrl = make_controller(configs, camera)
+            for k, msg in enumerate(msgs):
+                timer = Timer()
+                g, ms = process_frame(p, ctrl, msg, k / CAMERA_HZ, timer)
+                per_frame[p.name][r, k] = ms
+                for s in STAGES:
+                    stages[p.name][s][r, k] = timer.ms.get(s, 0.0)
+                if r == 0:
+                    geoms[p.name].append(g)
+            log(f'{p.name} pass {r + 1}/{repeats}: median '
+                f'{np.median(per_frame[p.name][r]):.1f} ms/frame')
+    out = {}
+    for p in pipes:
+        frame_ms = np.median(per_frame[p.name], axis=0)
+        errs = [frame_errors(g, pose, camera, d_over_nz)
+                for g, pose in zip(geoms[p.name], poses)]
+        out[p.name] = {
+            'describe': p.describe,
+            'target_features': int(p.n_target),
+            'per_frame_ms': stats(frame_ms),
+            'stages_ms': {s: float(np.median(np.median(stages[p.name][s], axis=0)))
+                          for s in STAGES},
+            'accuracy': accuracy_summary(errs, geoms[p.name]),
+            'frames': [{'pose': list(pose), 'ms': float(ms), 'n_matches': g.n_matches,
+                        'f_valid': g.f_valid, 'h_valid': g.h_valid, **e}
+                       for pose, ms, g, e in zip(poses, frame_ms, geoms[p.name], errs)],
+        }
+    return out
+
+
+def profile_pipeline(pipe: Any, msgs: Sequence[Any], configs: dict, camera: PinholeCamera,
+                     top: int = 12) -> list[dict]:
+    """cProfile over one pass: the ``top`` functions by own time, ms per frame."""
+    pipe.reset()
+    ctrl = make_controller(configs, camera)
+    prof = cProfile.Profile()
+    prof.enable()
+    for k, msg in enumerate(msgs):
+        process_frame(pipe, ctrl, msg, k / CAMERA_HZ, Timer())
+    prof.disable()
+    st = pstats.Stats(prof)
+    total = sum(v[2] for v in st.stats.values())  # type: ignore[attr-defined]
+    rows = []
+    for (fname, line, func), (cc, nc, tt, ct, _) in st.stats.items():  # type: ignore
+        where = func if fname == '~' else f'{Path(fname).name}:{line}({func})'
+        rows.append({'function': where, 'calls_per_frame': nc / len(msgs),
+                     'own_ms_per_frame': tt * 1e3 / len(msgs),
+                     'cum_ms_per_frame': ct * 1e3 / len(msgs),
+                     'own_share': tt / total if total > 0 else 0.0})
+    rows.sort(key=lambda r: -r['own_ms_per_frame'])
+    return rows[:top]
+
+
+# ----------------------------------------------------------------------------------------------
+# Closed loops for final_error_m
+
+
+def sim_loop(world: Any, pipe: Any, configs: dict, duration_s: float) -> dict[str, Any]:
+    """The closed loop in the PyBullet world: render -> pipeline -> controller -> wheels."""
+    camera = world.camera_model()
+    world.reset(START)
+    pipe.reset()
+    ctrl = make_controller(configs, camera)
+    n = int(round(duration_s * CAMERA_HZ))
+    t_wall = time.perf_counter()
+    k = 0
+    for k in range(n + 1):
+        t = k / CAMERA_HZ
+        msg = pipe.codec.image_msg(world.render())
+        _, out = _frame_cmd(pipe, ctrl, msg, t)
+        if out.converged:
+            break
+        world.set_command(out.v, out.w)
+        world.step(1.0 / CAMERA_HZ)
+    pose = world.pose()
+    return {'final_error_m': math.hypot(pose.x, pose.z), 'x_m': abs(pose.x),
+            'z_m': abs(pose.z), 'phi_deg': abs(math.degrees(pose.phi)),
+            'converged': bool(ctrl.converged), 'sim_s': k / CAMERA_HZ,
+            'wall_s': time.perf_counter() - t_wall}
+
+
+def _frame_cmd(pipe: Any, ctrl: SwitchingController, msg: Any, t: float) -> tuple[Any, Any]:
+    g = pipe.geometry(msg, Timer(), t)
+    out = ctrl.step(t, pipe.codec.geometry(g))
+    return g, out
+
+
+def synth_loop(configs: dict, est_cfg: EstimatorConfig, noise_px: float,
+               duration_s: float, scene: str) -> dict[str, Any]:
+    from ..core.synthetic import SynthConfig, run_synthetic
+    cfg = SynthConfig(start=START, scene=scene, noise_px=noise_px, seed=0,
+                      duration=duration_s, controller=configs['controller'],
+                      policy=configs['policy'], estimator=est_cfg)
+    t0 = time.perf_counter()
+    s = run_synthetic(cfg).summary
+    e = s['final_error']
+    return {'final_error_m': e['position_m'], 'x_m': e['x_m'], 'z_m': e['z_m'],
+            'phi_deg': e['phi_deg'], 'converged': s['converged'], 'sim_s': s['duration_s'],
+            'noise_px': noise_px, 'wall_s': time.perf_counter() - t0}
+
+
+BASELINE_ESTIMATOR = dict(f_method='ransac', f_threshold_px=BaselinePipeline.F_THRESHOLD_PX,
+                          h_method='ransac', h_threshold_px=BaselinePipeline.H_THRESHOLD_PX,
+                          confidence=BaselinePipeline.F_CONFIDENCE)
+
+
+# ----------------------------------------------------------------------------------------------
+# Simulator fps and real-time factor
+
+
+def sim_figures(scene: str, seed: int, poses: Sequence[Pose2D], n: int,
+                world640: Any) -> dict[str, Any]:
+    from ..sim.world import CameraSpec, P3DXWorld
+    out: dict[str, Any] = {}
+
+    def fps(world: Any) -> float:
+        ts = []
+        for pose in poses[:n]:
+            t0 = time.perf_counter()
+            world.render(pose)
+            ts.append(time.perf_counter() - t0)
+        return 1.0 / float(np.median(ts))
+
+    out['fps_640x480'] = fps(world640)
+    with P3DXWorld(scene, seed, camera=CameraSpec(width=320, height=240)) as w:
+        out['fps_320x240'] = fps(w)
+    w = world640
+    w.reset(START)
+    w.set_command(0.3, 0.05)
+    phys, rend = [], []
+    t_sim0 = w.sim_time
+    t0 = time.perf_counter()
+    for _ in range(max(n, 3)):
+        a = time.perf_counter()
+        w.step(1.0 / CAMERA_HZ)
+        b = time.perf_counter()
+        w.render()
+        phys.append(b - a)
+        rend.append(time.perf_counter() - b)
+    wall = time.perf_counter() - t0
+    out['real_time_factor'] = (w.sim_time - t_sim0) / wall
+    out['camera_hz'] = CAMERA_HZ
+    out['physics_ms_per_frame'] = float(np.median(phys) * 1e3)
+    out['render_ms_per_frame'] = float(np.median(rend) * 1e3)
+    out['renderer'] = 'egl' if w.using_egl else 'tiny_renderer'
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# ROS nodes
+
+
+def peak_rss_mb(pid: int) -> float:
+    """VmHWM of a process in MB (NaN when /proc is unreadable)."""
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmHWM:'):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return float('nan')
+
+
+def _parse_cpus(spec: str, timing_cpu: int, allowed: set[int]) -> set[int]:
+    if spec == 'all':
+        return set(allowed)
+    if spec == 'same':
+        return {timing_cpu}
+    cpus = {int(c) for c in spec.split(',') if c.strip()}
+    if not cpus or not cpus <= allowed:
+        raise ValueError(f'--ros-cpus {spec!r}: must be a subset of {sorted(allowed)}')
+    return cpus
+
+
+def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamera,
+                target_rgb: np.ndarray, frames_rgb: Sequence[np.ndarray], cpus: set[int],
+                durations: tuple[float, float], log: Log) -> dict[str, Any]:
+    """Images at each rate through the three node processes; latency, drops, backlog, RSS."""
+    import rclpy
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+    from std_msgs.msg import Float64MultiArray, Header
+
+    from ..nodes import conversions as conv
+    from .sim_run import stop_children
+
+    domain = args.domain_id if args.domain_id is not None else int(
+        os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN_ID))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    root = str(Path(__file__).resolve().parents[2])
+    env['PYTHONPATH'] = os.pathsep.join(filter(None, [root, env.get('PYTHONPATH', '')]))
+    sets = {'matcher_node': {}, 'estimator_node': {},
+            'controller_node': {'autostart': 'true', 'use_stamped': 'true',
+                                'camera.alpha_x': repr(float(camera.alpha_x))}}
+    procs: dict[str, subprocess.Popen] = {}
+    own = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, cpus)  # the children inherit it
+    try:
+        for mod, values in sets.items():
+            node = NODE_MODULES[mod]
+            cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args',
+                   '--params-file', params_file, '--log-level', 'warn']
+            for k, v in values.items():
+                cmd += ['-p', f'{node}:{k}:={v}']
+            procs[mod] = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL)
+    finally:
+        os.sched_setaffinity(0, own)
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('bench_publisher', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    latest = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+    latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    img_pub = node.create_publisher(Image, 'camera/image_raw', latest)
+    info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', latest)
+    tgt_pub = node.create_publisher(Image, 'target/image', latched)
+    rec: dict[str, Any] = {'published': {}, 'cmd': [], 'geom': [], 'n_pub': 0,
+                           'geom_at': {}, 'matches_at': {}}
+
+    def on_cmd(msg: TwistStamped) -> None:
+        now = time.time_ns()
+        key = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1e3)
+        rec['cmd'].append((key, now, rec['n_pub']))
+
+    def on_geom(msg: Float64MultiArray) -> None:
+        now = time.time_ns()
+        a = np.asarray(msg.data)
+        if a.size > 2:
+            key = round(float(a[1]) * 1e6)
+            rec['geom'].append((key, int(a[2])))
+            rec['geom_at'][key] = now
+
+    def on_matches(msg: PointCloud2) -> None:
+        st = msg.header.stamp
+        rec['matches_at'][round((st.sec * 1_000_000_000 + st.nanosec) / 1e3)] = time.time_ns()
+
+    node.create_subscription(TwistStamped, 'cmd_vel', on_cmd, 1000)
+    node.create_subscription(Float64MultiArray, 'two_view/geometry', on_geom, 1000)
+    node.create_subscription(PointCloud2, 'two_view/matches', on_matches, 1000)
+    msgs = [conv.array_to_image_msg(f, 'rgb8', Header(frame_id='camera_optical_frame'))
+            for f in frames_rgb]
+    info = conv.camera_to_camera_info(camera, Header(frame_id='camera_optical_frame'))
+
+    def publish(k: int) -> int:
+        ns = (time.time_ns() // 1000) * 1000
+        stamp = conv.sec_to_stamp(0.0)
+        stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+        msg = msgs[k % len(msgs)]
+        msg.header.stamp = stamp
+        info.header.stamp = stamp
+        info_pub.publish(info)
+        img_pub.publish(msg)
+        rec['n_pub'] += 1
+        rec['published'][ns // 1000] = (ns, rec['n_pub'] - 1)
+        return ns
+
+    out: dict[str, Any] = {'domain_id': domain, 'cpus': sorted(cpus), 'rates': []}
+    try:
+        # nodes up, target latched, then frames at 5 Hz until a geometry with matches returns
+        end = time.monotonic() + (60.0 if not args.quick else 45.0)
+        names = set(NODE_MODULES.values())
+        while time.monotonic() < end and not names <= set(node.get_node_names()):
+            ex.spin_once(timeout_sec=0.1)
+            if any(p.poll() is not None for p in procs.values()):
+                raise RuntimeError('a node process exited during start-up')
+        tmsg = conv.array_to_image_msg(target_rgb, 'rgb8', Header(frame_id='camera'))
+        tgt_pub.publish(tmsg)
+        k = 0
+        while time.monotonic() < end and not any(n > 0 for _, n in rec['geom']):
+            publish(k)
+            k += 1
+            t_next = time.monotonic() + 0.2
+            while time.monotonic() < t_next:
+                ex.spin_once(timeout_sec=0.02)
+        if not any(n > 0 for _, n in rec['geom']):
+            raise RuntimeError('no geometry with matches came back from the nodes')
+        for rate, dur in zip(args.rates, durations * len(args.rates)):
+            rr = _ros_rate(ex, rec, publish, float(rate), dur)
+            out['rates'].append(rr)
+            log(f'ROS {rate:g} Hz: latency median {rr["latency_ms"]["median"]:.1f} ms, '
+                f'dropped {rr["dropped_frames"]}/{rr["published"]}')
+        out['peak_rss_mb'] = {NODE_MODULES[m]: peak_rss_mb(p.pid) for m, p in procs.items()}
+    finally:
+        codes = stop_children(procs)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    out['exit_codes'] = {NODE_MODULES[m]: c for m, c in codes.items()}
+    primary = out['rates'][0]
+    for key in ('latency_ms', 'input_hz', 'dropped_frames', 'max_backlog', 'backlog_growing'):
+        out[key] = primary[key]
+    return out
+
+
+def _ros_rate(ex: Any, rec: dict, publish: Callable[[int], int], rate: float,
+              duration: float) -> dict[str, Any]:
+    """Publish at ``rate`` for ``duration`` s, then drain; the figures of this rate."""
+    period = 1.0 / rate
+    keys = []
+    t0 = time.monotonic()
+    k = 0
+    while True:
+        now = time.monotonic()
+        due = t0 + k * period
+        if due > t0 + duration:
+            break
+        if now >= due:
+            keys.append(publish(k) // 1000)
+            k += 1
+            continue
+        ex.spin_once(timeout_sec=min(due - now, 0.005))
+    t_pub = time.monotonic() - t0
+    drain = time.monotonic() + 1.0
+    while time.monotonic() < drain:
+        ex.spin_once(timeout_sec=0.02)
+    mine = set(keys)
+    pub = rec['published']
+    lat, arrival, backlog = [], [], []
+    hops: dict[str, list[float]] = {'image_to_matches': [], 'matches_to_geometry': [],
+                                    'geometry_to_cmd_vel': []}
+    for key, now_ns, n_pub in rec['cmd']:
+        if key in mine:
+            ns, idx = pub[key]
+            lat.append((now_ns - ns) * 1e-6)
+            arrival.append((now_ns - pub[keys[0]][0]) * 1e-9)
+            backlog.append(n_pub - 1 - idx)
+            m_ns, g_ns = rec['matches_at'].get(key), rec['geom_at'].get(key)
+            if m_ns is not None and g_ns is not None:
+                hops['image_to_matches'].append((m_ns - ns) * 1e-6)
+                hops['matches_to_geometry'].append((g_ns - m_ns) * 1e-6)
+                hops['geometry_to_cmd_vel'].append((now_ns - g_ns) * 1e-6)
+    geoms = {key for key, _ in rec['geom'] if key in mine}
+    third = max(len(lat) // 3, 1)
+    first = float(np.median(lat[:third])) if lat else math.nan
+    last = float(np.median(lat[-third:])) if lat else math.nan
+    slope = float(np.polyfit(arrival, lat, 1)[0]) if len(lat) >= 3 else math.nan
+    return {'rate_hz': rate, 'input_hz': (len(keys) - 1) / t_pub if len(keys) > 1 else 0.0,
+            'duration_s': t_pub, 'published': len(keys), 'geometry': len(geoms),
+            'commands': len(lat), 'dropped_frames': len(keys) - len(geoms),
+            'latency_ms': stats(lat), 'max_backlog': int(max(backlog)) if backlog else 0,
+            'hop_latency_ms': {k: stats(v)['median'] for k, v in hops.items()},
+            'latency_first_third_ms': first, 'latency_last_third_ms': last,
+            'latency_trend_ms_per_s': slope,
+            'backlog_growing': bool(last > first + max(5.0, 0.5 * first)) if lat else False}
+
+
+# ----------------------------------------------------------------------------------------------
+# The command
+
+
+def run(args: argparse.Namespace) -> int:
+    """The whole benchmark; this process is pinned to ``--cpu`` while it runs."""
+    affinity, threads = os.sched_getaffinity(0), cv2.getNumThreads()
+    try:
+        return _run(args)
+    finally:
+        os.sched_setaffinity(0, affinity)
+        cv2.setNumThreads(threads)
+
+
+def _run(args: argparse.Namespace) -> int:
+    log = Log(args.quiet)
+    quick = args.quick
+    n_frames = args.frames or (6 if quick else 60)
+    repeats = args.repeats or (1 if quick else 3)
+    loop = args.loop or ('synth' if quick else 'sim')
+    ros_dur = args.ros_duration or (2.0 if quick else 15.0)
+    if n_frames < 2 or repeats < 1:
+        raise ValueError(f'need --frames >= 2 and --repeats >= 1, got {n_frames}, {repeats}')
+    params_file = str(args.params or default_params_path())
+    configs = configs_from_flat(load_params_file(params_file))
+    allowed = os.sched_getaffinity(0)
+    cpu = args.cpu if args.cpu is not None else max(allowed)
+    if cpu not in allowed:
+        raise ValueError(f'--cpu {cpu} not among the allowed cores {sorted(allowed)}')
+    ros_cpus = _parse_cpus(args.ros_cpus, cpu, allowed)
+    pin({cpu})
+
+    from ..sim.world import P3DXWorld
+    log(f'world {args.scene} seed {args.seed}, {n_frames} frames, timing core {cpu}')
+    world = P3DXWorld(args.scene, args.seed)
+    results: dict[str, Any] = {}
+    try:
+        camera = world.camera_model()
+        wall_x = world.scene.wall_x
+        d_over_nz = -float(wall_x) if wall_x is not None else None
+        poses = approach_poses(n_frames)
+        target = world.render(Pose2D(0.0, 0.0, 0.0))
+        frames = [world.render(p) for p in poses]
+        codec = Codec()
+        msgs = [codec.image_msg(f) for f in frames]
+        ours = OursPipeline(configs, camera, target, codec)
+        base = BaselinePipeline(configs, camera, target, codec)
+        res = run_pipelines([ours, base], msgs, poses, configs, camera, d_over_nz, repeats,
+                            log)
+        results = {
+            'per_frame_ms': res['ours']['per_frame_ms'],
+            'baseline_per_frame_ms': res['baseline']['per_frame_ms'],
+            'speedup_vs_baseline': (res['baseline']['per_frame_ms']['median']
+                                    / res['ours']['per_frame_ms']['median']),
+            'stages_ms': res['ours']['stages_ms'],
+            'baseline_stages_ms': res['baseline']['stages_ms'],
+            'accuracy': {'ours': res['ours']['accuracy'],
+                         'baseline': res['baseline']['accuracy'],
+                         'model': 'core.models epipoles / homography_elements, '
+                                  f'd_pi/n_z = {d_over_nz}'},
+        }
+        if args.profile:
+            log('profiling')
+            results['profile'] = {p.name: profile_pipeline(p, msgs, configs, camera)
+                                  for p in (ours, base)}
+        dur = args.loop_duration or (10.0 if quick else 1.25 * configs['controller'].T2)
+        if loop == 'sim':
+            log(f'closed loop in the simulator, {dur:g} s each')
+            loops = {'ours': sim_loop(world, ours, configs, dur),
+                     'baseline': sim_loop(world, base, configs, dur)}
+        elif loop == 'synth':
+            noise = {k: res[k]['accuracy']['f_residual_px_median'] for k in res}
+            noise = {k: v if math.isfinite(v) else 1.0 for k, v in noise.items()}
+            base_est = dataclasses.replace(configs['estimator'], **BASELINE_ESTIMATOR)
+            loops = {'ours': synth_loop(configs, configs['estimator'], noise['ours'], dur,
+                                        args.scene),
+                     'baseline': synth_loop(configs, base_est, noise['baseline'], dur,
+                                            args.scene)}
+        else:
+            loops = {}
+        results['final_error_m'] = {k: loops[k]['final_error_m'] if loops else math.nan
+                                    for k in ('ours', 'baseline')}
+        results['closed_loop'] = {'kind': loop, 'duration_s': dur, 'start': list(START),
+                                  **loops}
+        if not args.no_sim:
+            log('simulator fps / real-time factor')
+            results['sim'] = sim_figures(args.scene, args.seed, poses,
+                                         min(n_frames, 3 if quick else 20), world)
+    finally:
+        world.close()
+    if not args.no_ros:
+        try:
+            import rclpy  # noqa: F401
+        except ImportError:
+            results['ros'] = {'skipped': 'rclpy is not installed'}
+        else:
+            log(f'ROS nodes on cores {sorted(ros_cpus)}, {ros_dur:g} s per rate')
+            try:
+                results['ros'] = ros_figures(args, params_file, camera, target, frames,
+                                             ros_cpus, (ros_dur,), log)
+            except (RuntimeError, OSError) as exc:  # keep the figures measured so far
+                log(f'ROS measurements failed: {exc}')
+                results['ros'] = {'skipped': f'failed: {exc}'}
+    results['meta'] = {
+        'quick': quick, 'frames': n_frames, 'repeats': repeats, 'scene': args.scene,
+        'seed': args.seed, 'image': f'{camera.width}x{camera.height}', 'timing_cpu': cpu,
+        'opencv': cv2.__version__, 'opencv_threads': cv2.getNumThreads(),
+        'codec': codec.kind, 'params': params_file, 'ours': ours.describe,
+        'baseline': base.describe, 'targets': TARGETS,
+        'load_avg_1min': os.getloadavg()[0], 'cpus_online': os.cpu_count(),
+        'approach': 'lane change from (1, -3, 0 deg) to the target (see --help)',
+    }
+    results['frames'] = {'ours': res['ours']['frames'], 'baseline': res['baseline']['frames']}
+    print_table(results)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(_finite_or_none(results), indent=1))
+    return 0
+
+
+def _check(ok: Optional[bool]) -> str:
+    return '' if ok is None else ('ok' if ok else 'MISS')
+
+
+def print_table(r: dict) -> None:
+    """The figures with the targets beside them."""
+    T = TARGETS
+    ours, base = r['per_frame_ms'], r['baseline_per_frame_ms']
+    acc_o, acc_b = r['accuracy']['ours'], r['accuracy']['baseline']
+    rows = [('vision+control ms/frame (median)', f"{ours['median']:.1f}",
+             f"{base['median']:.1f}", f"<= {T['per_frame_median_ms']:g}",
+             _check(ours['median'] <= T['per_frame_median_ms'])),
+            ('vision+control ms/frame (p99)', f"{ours['p99']:.1f}", f"{base['p99']:.1f}", '',
+             ''),
+            ('speedup vs baseline', f"{r['speedup_vs_baseline']:.2f}x", '',
+             f">= {T['speedup_vs_baseline']:g}x",
+             _check(r['speedup_vs_baseline'] >= T['speedup_vs_baseline']))]
+    for key in ('e_cx_px', 'e_tx_px', 'h13_px', 'h33'):
+        k = f'{key}_median_abs_error'
+        rows.append((f'|{key}| error (median)', f'{acc_o[k]:.3g}', f'{acc_b[k]:.3g}',
+                     '<= baseline', _check(acc_o[k] <= acc_b[k])
+                     if math.isfinite(acc_o[k]) and math.isfinite(acc_b[k]) else ''))
+    for k in ('f_valid_fraction', 'h_valid_fraction'):
+        rows.append((k, f'{acc_o[k]:.2f}', f'{acc_b[k]:.2f}', '', ''))
+    fe = r['final_error_m']
+    if math.isfinite(fe['ours']):
+        rows.append((f"final error m ({r['closed_loop']['kind']} loop)", f"{fe['ours']:.3f}",
+                     f"{fe['baseline']:.3f}", '<= baseline', _check(fe['ours'] <= fe['baseline'])))
+    print(f"{'figure':<38}{'ours':>12}{'baseline':>12}{'target':>14}{'':>6}")
+    for name, a, b, t, c in rows:
+        print(f'{name:<38}{a:>12}{b:>12}{t:>14}{c:>6}')
+    print(f"{'stage (median ms)':<38}{'ours':>12}{'baseline':>12}")
+    for s in STAGES:
+        print(f"  {s:<36}{r['stages_ms'][s]:12.2f}{r['baseline_stages_ms'][s]:12.2f}")
+    sim = r.get('sim')
+    if sim:
+        print(f"sim fps 640x480 {sim['fps_640x480']:.1f}, 320x240 {sim['fps_320x240']:.1f}; "
+              f"real-time factor at {sim['camera_hz']:g} Hz {sim['real_time_factor']:.2f} "
+              f"(target >= {T['sim_real_time_factor']:g}: "
+              f"{_check(sim['real_time_factor'] >= T['sim_real_time_factor'])})")
+    ros = r.get('ros')
+    if ros and 'rates' in ros:
+        for i, rr in enumerate(ros['rates']):
+            lat = rr['latency_ms']
+            tgt = ''
+            if i == 0:
+                ok = (lat['median'] <= T['ros_latency_median_ms']
+                      and lat['p99'] <= T['ros_latency_p99_ms'] and not rr['backlog_growing'])
+                tgt = (f" (target median <= {T['ros_latency_median_ms']:g}, p99 <= "
+                       f"{T['ros_latency_p99_ms']:g}, no backlog: {_check(ok)})")
+            print(f"ROS {rr['rate_hz']:g} Hz (got {rr['input_hz']:.1f}): latency median "
+                  f"{lat['median']:.1f} ms, p99 {lat['p99']:.1f} ms; dropped "
+                  f"{rr['dropped_frames']}/{rr['published']}; max backlog {rr['max_backlog']}; "
+                  f"trend {rr['latency_trend_ms_per_s']:+.2f} ms/s{tgt}")
+            print('  hops (median ms, as this process sees them): ' + ', '.join(
+                f'{k} {v:.1f}' for k, v in rr['hop_latency_ms'].items()))
+        print('peak RSS MB: ' + ', '.join(f'{k} {v:.0f}' for k, v in ros['peak_rss_mb'].items()))
+    elif ros:
+        print(f"ROS: skipped ({ros.get('skipped')})")
+    prof = r.get('profile')
+    if prof:
+        for name, rows_p in prof.items():
+            print(f'hot spots, {name} (own ms/frame):')
+            for row in rows_p[:8]:
+                print(f"  {row['own_ms_per_frame']:8.2f}  {row['function']}")
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog='twoview-servo bench', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(ap)
+    return run(ap.parse_args(argv))
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
