@@ -15,11 +15,13 @@
       epipolar_increment: 0.1
       h13_goal: psi         # 'paper' (-2/3 h13(0)) or 'psi' (h13 = gain alpha psi at T1)
       h13_psi_gain: 2.0
+      h13_taper: false      # fade eq. 10 out over the last horizon_min_s before T2
+      output_filter: 1.0    # low-pass of the measured outputs (1: none)
       pre_phase: true
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late
-      e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular
-      converge_h13_px: 1.0
+      e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular (-> homography)
+      converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554)
       converge_h33: 0.002
       converge_hold_s: 2.0
     policy:

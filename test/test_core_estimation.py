@@ -3,6 +3,7 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.estimation import (EstimatorConfig, TwoViewEstimator, estimate,
@@ -103,3 +104,19 @@ def test_epipole_jump_between_frames():
 def test_config_validation(field, value):
     with pytest.raises(ValueError, match=field):
         EstimatorConfig(**{field: value})
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(n=st.integers(0, 60), seed=st.integers(0, 10_000), dup=st.integers(1, 8),
+       method=st.sampled_from(['planar', 'magsac', 'ransac', 'usac_accurate', 'lmeds']),
+       scale=st.sampled_from([1e-6, 1e-2, 1.0, 300.0]))
+def test_estimate_never_raises(n, seed, dup, method, scale):
+    """Random, duplicated and near-degenerate correspondences: a result, never an exception
+    (OpenCV's USAC can assert on degenerate samples; that must not escape)."""
+    rng = np.random.default_rng(seed)
+    base = rng.uniform(0, 1, (max(n // dup, 1), 2)) * scale + 320.0
+    cur = np.repeat(base, dup, axis=0)[:n]
+    tgt = cur + rng.normal(0, 1, cur.shape) * scale * 0.01
+    g = estimate(cur, tgt, CAM, EstimatorConfig(f_method=method, h_method='magsac'))
+    assert g.n_matches <= n
+    assert not g.f_valid or np.isfinite([g.e_cx, g.e_tx]).all()

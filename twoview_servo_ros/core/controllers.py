@@ -49,7 +49,7 @@ class ControllerConfig:
     h13_T1_ratio: float = -2.0 / 3.0
     h13_goal: str = 'psi'
     h13_psi_gain: float = 2.0
-    h13_taper: bool = True
+    h13_taper: bool = False
     pre_phase: bool = True
     psi_min_deg: float = 0.5
     psi_filter: float = 0.5
@@ -57,7 +57,7 @@ class ControllerConfig:
     horizon_min_s: float = 20.0
     e_singular_px: float = 10.0
     output_filter: float = 1.0
-    converge_h13_px: float = 1.0
+    converge_h13_px: float = 2.0
     converge_h33: float = 0.002
     converge_hold_s: float = 2.0
 
@@ -203,7 +203,9 @@ class EpipolarController(_Tracker):
 
         det L_F = 0 at e_cx = 0: a damped inverse 1/s -> s / (s^2 + eps^2) keeps v bounded
         and continuous through the crossing (it goes to 0 there instead of changing sign
-        through infinity); away from it, it is the exact law of Table 1.
+        through infinity), with eps = sin(atan(e_singular_px / alpha_x)) applied while
+        |sin(phi - psi)| < 10 eps (the damping also slows the approach along the line of sight
+        at the end, where the epipoles degenerate); beyond, it is the exact law of Table 1.
         """
         d, psi = self.angles(m)
         s = math.sin(d)

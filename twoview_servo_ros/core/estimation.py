@@ -198,8 +198,11 @@ def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
 def _opencv_fundamental(cur, tgt, cfg: EstimatorConfig):
     method = OPENCV_METHODS[cfg.f_method]
     cv2.setRNGSeed(cfg.seed)
-    F, mask = cv2.findFundamentalMat(tgt, cur, method, cfg.f_threshold_px, cfg.confidence,
-                                     cfg.max_iters)
+    try:
+        F, mask = cv2.findFundamentalMat(tgt, cur, method, cfg.f_threshold_px, cfg.confidence,
+                                         cfg.max_iters)
+    except cv2.error:  # USAC asserts on some degenerate samples instead of returning None
+        return None, np.zeros(len(cur), bool)
     if F is None or F.shape != (3, 3):
         return None, np.zeros(len(cur), bool)
     return F / np.linalg.norm(F), mask.ravel().astype(bool)
@@ -241,9 +244,12 @@ def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamer
     reasons = []
     # --- homography, target -> current
     cv2.setRNGSeed(config.seed)
-    H, hmask = cv2.findHomography(tgt, cur, OPENCV_METHODS[config.h_method],
-                                  config.h_threshold_px, maxIters=config.max_iters,
-                                  confidence=config.confidence)
+    try:
+        H, hmask = cv2.findHomography(tgt, cur, OPENCV_METHODS[config.h_method],
+                                      config.h_threshold_px, maxIters=config.max_iters,
+                                      confidence=config.confidence)
+    except cv2.error:  # USAC asserts on some degenerate samples instead of returning None
+        H, hmask = None, None
     h_valid = False
     h_in = 0
     h_res = float('nan')

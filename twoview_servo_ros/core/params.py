@@ -30,6 +30,7 @@ RANGES: dict[str, tuple[float, float]] = {
     'controller.h13_psi_gain': (1.01, 10.0), 'controller.psi_min_deg': (0.0, 45.0),
     'controller.psi_filter': (0.01, 1.0), 'controller.blend_s': (0.01, 100.0),
     'controller.horizon_min_s': (0.1, 1000.0), 'controller.e_singular_px': (0.0, 100.0),
+    'controller.output_filter': (0.01, 1.0),
     'controller.converge_h13_px': (1e-3, 100.0), 'controller.converge_h33': (1e-5, 1.0),
     'controller.converge_hold_s': (0.0, 60.0),
     'policy.inlier_margin': (0.0, 10.0), 'policy.parallax_px': (0.0, 1000.0),

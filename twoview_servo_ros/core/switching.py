@@ -15,6 +15,7 @@ from .controllers import (EPIPOLAR, HOMOGRAPHY, NO_MODEL, ControllerConfig, Epip
                           HomographyController, Measurement)
 from .geometry_types import TwoViewGeometry
 from .models import psi_phi_from_homography
+from .p3dx import VelocityLimits, saturate
 
 POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homography')
 
@@ -68,12 +69,16 @@ class SwitchingController:
     """
 
     def __init__(self, config: ControllerConfig, alpha_x: float,
-                 policy: PolicyConfig = PolicyConfig()):
+                 policy: PolicyConfig = PolicyConfig(),
+                 limits: Optional[VelocityLimits] = VelocityLimits()):
         if not (math.isfinite(alpha_x) and alpha_x > 0):
             raise ValueError(f'alpha_x must be positive, got {alpha_x!r}')
         self.cfg = config
         self.policy = policy
         self.alpha = alpha_x
+        # The command in force is the saturated one: a law aligned at a switch must take over
+        # the velocities the robot really has, not an unbounded raw output.
+        self.limits = limits
         self.reset()
 
     def reset(self) -> None:
@@ -85,20 +90,27 @@ class SwitchingController:
         self.latched_homography = False
         self._in_singular = False
         self.last_cmd = (0.0, 0.0)
+        self._t_prev: Optional[float] = None
+        self._frame_dt = 0.1
+        self._mf: Optional[Measurement] = None
         self.converged = False
         self._conv_since: Optional[float] = None
         self.switch_times: list[float] = []
 
     # ----------------------------------------------------------------- measurement of psi
-    def _psi(self, m: Measurement) -> float:
-        """psi(t) for eq. 10 from the images: target epipole if F is valid, else H (n_x = 0)."""
-        # near the end the epipoles are ill-conditioned (short baseline): once the
-        # homography is latched, psi comes from H alone so its source does not flicker
-        if m.f_valid and not (self.latched_homography and m.h_valid):
-            return -math.atan(m.e_tx / self.alpha)
-        if m.h_valid:
-            return psi_phi_from_homography(m.H, self.alpha)[0]
-        return float('nan')
+    def _psi(self, m: Measurement, delta: int) -> tuple[float, str]:
+        """psi(t) for eq. 10 from the images, and its source.
+
+        While the epipolar law is active (or H is invalid) it is the target epipole's
+        ``-atan(e_tx / alpha_x)`` (eq. 3); while the homography law is active it comes from H
+        under ``n_x = 0``: near the target the epipoles are ill-conditioned (short baseline)
+        while H is at its best, and one source per active law keeps psi from flickering.
+        """
+        if m.h_valid and (delta == HOMOGRAPHY or not m.f_valid):
+            return psi_phi_from_homography(m.H, self.alpha)[0], 'H'
+        if m.f_valid:
+            return -math.atan(m.e_tx / self.alpha), 'F'
+        return float('nan'), ''
 
     # ----------------------------------------------------------------- selection policy
     def _policy_choice(self, tau: float, g: TwoViewGeometry, m: Measurement) -> int:
@@ -153,9 +165,9 @@ class SwitchingController:
 
     # ----------------------------------------------------------------- the loop step
     def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
-        m = Measurement.from_geometry(t, g)
-        psi = self._psi(m)
-        self.hom.update_psi(t, psi)
+        m = self._filter(Measurement.from_geometry(t, g))
+        # psi is measured with the source of the law in force (re-read after a switch below)
+        self.hom.update_psi(t, *self._psi(m, self.delta))
         if self.t0 is None:
             if not (m.f_valid or m.h_valid):
                 return self._stop(t, m, 'waiting for a valid model: ' + (g.reason or 'none'))
@@ -171,6 +183,7 @@ class SwitchingController:
         if delta == NO_MODEL:
             return self._stop(t, m, why + (': ' + g.reason if g.reason else ''))
         if delta != self.delta:
+            self.hom.update_psi(t, *self._psi(m, delta))
             new = self.epi if delta == EPIPOLAR else self.hom
             if new is self.hom and self.hom.traj.t2 - tau < 0.5 * self.cfg.horizon_min_s:
                 self._start_homography(tau, m)
@@ -185,6 +198,13 @@ class SwitchingController:
         v, w = active.compute(tau, m)
         if not (math.isfinite(v) and math.isfinite(w)):
             return self._stop(t, m, 'non-finite command from the active law')
+        if self.limits is not None:
+            # dt between frames on the servo clock; the first frame after a start or a halt
+            # takes the last frame interval, so it ramps up like any other
+            if self._t_prev is not None and t > self._t_prev:
+                self._frame_dt = min(t - self._t_prev, 1.0)
+            v, w = saturate(v, w, *self.last_cmd, self._frame_dt, self.limits)
+        self._t_prev = t
         # the inactive law follows the active command (feedback of section 5)
         other = self.hom if delta == EPIPOLAR else self.epi
         other_ok = m.h_valid if delta == EPIPOLAR else m.f_valid
@@ -194,9 +214,33 @@ class SwitchingController:
         phase = self._phase(tau, active)
         if self.converged:
             v, w, phase = 0.0, 0.0, 'converged'
+        if (self.policy.force_degeneracies and self.policy.name != 'epipole_jump'
+                and delta == EPIPOLAR and math.isfinite(g.epipole_jump_px)
+                and g.epipole_jump_px > self.policy.epipole_jump_px and m.h_valid
+                and tau > self.cfg.T1):
+            # unstable epipoles (short baseline): the paper's real-experiment criterion
+            self.latched_homography = True
         self.last_cmd = (v, w)
         return ServoOutput(v, w, delta, phase, self.converged, t, self._measured(m),
                            self._desired(tau, m), why)
+
+    def _filter(self, m: Measurement) -> Measurement:
+        """First-order low-pass of the measured outputs (``output_filter`` = 1: none).
+
+        Each model's outputs restart from the raw value after a frame where it was invalid.
+        """
+        a = self.cfg.output_filter
+        prev = self._mf
+        self._mf = m
+        if a >= 1.0 or prev is None:
+            return m
+        if m.f_valid and prev.f_valid:
+            m.e_cx = prev.e_cx + a * (m.e_cx - prev.e_cx)
+            m.e_tx = prev.e_tx + a * (m.e_tx - prev.e_tx)
+        if m.h_valid and prev.h_valid:
+            m.H = prev.H + a * (m.H - prev.H)
+            m.h13, m.h33 = float(m.H[0, 2]), float(m.H[2, 2])
+        return m
 
     def _start_homography(self, tau: float, m: Measurement) -> None:
         c = self.cfg
@@ -243,6 +287,7 @@ class SwitchingController:
 
     def _stop(self, t: float, m: Measurement, reason: str) -> ServoOutput:
         self.last_cmd = (0.0, 0.0)
+        self._t_prev = t
         phase = 'converged' if self.converged else 'stopped'
         return ServoOutput(0.0, 0.0, NO_MODEL, phase, self.converged, t, self._measured(m),
                            {}, reason)

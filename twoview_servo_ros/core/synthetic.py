@@ -74,7 +74,7 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
     tgt_px, tgt_vis = true_cam.project(pts, Pose2D(0.0, 0.0, 0.0), noise_px=cfg.noise_px,
                                        rng=rng)
     estimator = TwoViewEstimator(assumed, cfg.estimator)
-    ctrl = SwitchingController(cfg.controller, assumed.alpha_x, cfg.policy)
+    ctrl = SwitchingController(cfg.controller, assumed.alpha_x, cfg.policy, cfg.limits)
     pose = cfg.start
     v = w = 0.0
     rows = []

@@ -95,12 +95,16 @@ class HomographyTrajectory:
     psi_T1: float = float('nan')
     psi_min: float = math.radians(0.5)
     psi_gain_px: float = 0.0  # c alpha_x of eq. 10 when psi(T1) is too small (0: cosine)
+    taper: bool = False       # fade eq. 10 out over the last taper_s before T2 (__call__)
+    taper_s: float = 20.0
+    min_gain: bool = False    # never let c = h13(T1) / (alpha psi(T1)) fall below psi_gain
 
     @classmethod
     def plan(cls, t0: float, h13_0: float, h33_0: float, psi0: float, T1: float, T2: float,
              pre_phase: bool = True, h13_T1_ratio: float = -2.0 / 3.0,
              psi_min: float = math.radians(0.5), goal: str = 'psi', psi_gain: float = 2.0,
-             alpha_x: float = 1.0, fallback_psi_gain: bool = False) -> 'HomographyTrajectory':
+             alpha_x: float = 1.0, taper: bool = False, min_gain: bool = False,
+             taper_s: float = 20.0) -> 'HomographyTrajectory':
         """Plan from the first measurement.
 
         Under eq. 10 the ratio ``c = h13 / (alpha_x psi)`` stays at its value at T1, and for
@@ -123,7 +127,7 @@ class HomographyTrajectory:
         t1 = t0 + T1 if use_pre else t0
         return cls(t0, t1, max(t0 + T2, t1 + 1e-3), h13_0, h33_0, ratio,
                    psi0 if not use_pre else float('nan'), psi_min,
-                   psi_gain * alpha_x if goal == 'psi' and fallback_psi_gain else 0.0)
+                   psi_gain * alpha_x if goal == 'psi' else 0.0, taper, min_gain, taper_s)
 
     @property
     def has_pre_phase(self) -> bool:
@@ -152,14 +156,20 @@ class HomographyTrajectory:
             return (0.0, 1.0), (0.0, 0.0)
         psi1 = self.psi_T1
         if math.isfinite(psi):
+            g = math.nan
             if math.isfinite(psi1) and abs(psi1) >= self.psi_min:
                 g = self.h13_T1 / psi1
-            elif self.psi_gain_px > 0:
-                # psi(T1) too small for the ratio of eq. 10: use the gain it should give
-                g = self.psi_gain_px
-            else:
-                g = math.nan
+                if self.min_gain and self.psi_gain_px > 0 and g < self.psi_gain_px:
+                    g = self.psi_gain_px  # c < psi_gain closes on the axis too slowly
+            elif self.psi_gain_px > 0 and self.min_gain:
+                g = self.psi_gain_px  # psi(T1) too small for the ratio of eq. 10
             if math.isfinite(g):
-                return (g * psi, h33), (g * psi_dot, dh33)
+                if not self.taper:
+                    return (g * psi, h33), (g * psi_dot, dh33)
+                # psi = -atan(x / z) is singular at z = 0: fade eq. 10 out over the last
+                # taper_s before T2 (a half-cosine r from 1 to 0), so h13^d reaches 0 at T2
+                # with zero slope instead of following psi through the singularity.
+                r, dr = cosine_decay(t, max(self.t1, self.t2 - self.taper_s), self.t2, 1.0, 0.0)
+                return (g * psi * r, h33), (g * (psi_dot * r + psi * dr), dh33)
         h13, dh13 = cosine_decay(t, self.t1, self.t2, self.h13_T1, 0.0)
         return (h13, h33), (dh13, dh33)

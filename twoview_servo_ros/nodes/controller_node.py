@@ -24,7 +24,6 @@ Outputs: ``cmd_vel`` (Twist, or TwistStamped when ``use_stamped``) and ``servo/s
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Optional
 
 from geometry_msgs.msg import Twist, TwistStamped

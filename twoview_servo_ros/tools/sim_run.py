@@ -261,10 +261,11 @@ def _stamp_in(message: str, what: str) -> float:
     return float(m.group(1))
 
 
-def teach_and_place(ev: Evaluator, timeout_s: float, log) -> float:
+def teach_and_place(ev: Evaluator, timeout_s: float, log) -> tuple[float, float]:
     """Teach the target at the target pose, put the robot at the start, start the servo.
 
-    Returns the simulated time of the reset to the start pose.
+    Returns the simulated times of the reset to the start pose and of the target image
+    (``twoview-servo replay --target-stamp`` finds the target in a recording by it).
     """
     ok, msg = ev.call('go_to_target', timeout_s)
     t_target = _stamp_in(msg, 'sim time')
@@ -277,6 +278,7 @@ def teach_and_place(ev: Evaluator, timeout_s: float, log) -> float:
             raise TimeoutError(f'no target image after the move: {msg}')
         ev.spin(0.1)
     log(f'target: {msg}')
+    t_image = _stamp_in(msg, 'image stamp')
     ok, msg = ev.call('reset_to_start', timeout_s)
     t_reset = _stamp_in(msg, 'sim time')
     while not any(s['stamp'] > t_reset + 1e-9 for s in ev.states[-5:]):
@@ -289,7 +291,7 @@ def teach_and_place(ev: Evaluator, timeout_s: float, log) -> float:
     if not ok:
         raise RuntimeError(f'start failed: {msg}')
     log(f'servo started (reset at sim time {t_reset:.2f} s)')
-    return t_reset
+    return t_reset, t_image
 
 
 def build_rows(states: list[dict], odom: dict[int, Pose2D],
@@ -353,7 +355,7 @@ def run(args: argparse.Namespace) -> int:
             files.append(f)
             procs[name] = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
         ev = Evaluator()
-        t_reset = teach_and_place(ev, args.setup_timeout, log)
+        t_reset, t_target_image = teach_and_place(ev, args.setup_timeout, log)
         wall0 = time.monotonic()
         converged = False
         next_log = 0.0
@@ -392,6 +394,7 @@ def run(args: argparse.Namespace) -> int:
             'latency_ms': {'median': float(np.median(lat)), 'p99': float(np.percentile(lat, 99))},
             'controller': args.controller, 'scene': args.scene, 'seed': int(args.seed),
             'frames': n_frames, 'wall_s': wall, 't_reset_sim_s': t_reset,
+            'target_stamp_s': t_target_image,
             'params_file': params_file,
         }
         result = summarise(rows, start, converged, switch_times(rows), extra)

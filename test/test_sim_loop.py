@@ -1,0 +1,88 @@
+"""The whole loop through the ROS 2 nodes, each its own process, in the PyBullet world.
+
+SLOW: the closed-loop test simulates up to 1.25 T2 (100 s) in lockstep, about 1-3 minutes of
+wall time on two cores; the determinism test runs two short loops (about 10 s each).
+Deselect with ``-k 'not closed_loop'`` for a quick run.
+"""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_sim(tmp_path: Path, name: str, domain_id: int, *extra: str, timeout_s: float = 900
+            ) -> dict:
+    out = tmp_path / f'{name}.json'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
+    proc = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.tools.sim_run',
+                           '--json', str(out), '--quiet', '--log-dir', str(tmp_path / name),
+                           *extra], env=env, capture_output=True, text=True,
+                          timeout=timeout_s)
+    assert proc.returncode in (0, 3), f'sim run failed ({proc.returncode}): {proc.stderr}'
+    return json.loads(out.read_text())
+
+
+def test_lockstep_runs_are_deterministic(tmp_path):
+    a = run_sim(tmp_path, 'a', 104, '--duration', '3', '--seed', '0')
+    b = run_sim(tmp_path, 'b', 104, '--duration', '3', '--seed', '0')
+    ta, tb = np.array(a['trajectory']), np.array(b['trajectory'])
+    n = min(len(ta), len(tb))
+    assert n >= 25
+    assert np.abs(ta[:n, 0] - tb[:n, 0]).max() < 1e-9  # same servo times
+    assert np.abs(ta[:n, 1:3] - tb[:n, 1:3]).max() <= 1e-6  # x, z in metres
+    assert np.abs(ta[:n, 3] - tb[:n, 3]).max() <= 1e-6
+    # it moved: the comparison is not between two robots standing still
+    assert np.hypot(*(ta[n - 1, 1:3] - ta[0, 1:3])) > 1e-3
+
+
+def test_closed_loop_from_paper_start(tmp_path):
+    """The rendered loop through the four node processes from the paper's real start.
+
+    What it guarantees today: every frame is answered, the commands respect the P3-DX limits
+    and are continuous at the switches, and the first phase (the pre-phase of eq. 6 and the
+    turn across the line of sight) is driven by valid two-view models and brings the robot
+    closer to the target. It does NOT yet converge to 5 cm / 1 deg in the rendered world (see
+    the README's limitations); that acceptance figure is measured by `make demo`.
+    """
+    s = run_sim(tmp_path, 'loop', 104, '--start', '1', '-3', '0', '--scene', 'mixed',
+                '--duration', '30')
+    assert s['latency_ms']['median'] > 0 and s['loop_rate_hz'] > 0
+    rows = s['rows']
+    assert len(rows) >= 290  # 30 s at 10 Hz, lockstep: no frame lost
+    v = np.array([r['v'] for r in rows])
+    w = np.array([r['w'] for r in rows])
+    assert np.abs(v).max() <= 1.2 + 1e-9 and np.abs(w).max() <= 5.2 + 1e-9
+    assert np.abs(np.diff(v)).max() <= 0.3 * 0.1 + 1e-9   # a_max dt
+    delta = np.array([r['delta'] for r in rows])
+    assert (delta >= 0).mean() >= 0.9  # a valid model on nearly every frame
+    assert s['max_velocity_jump_at_switch']['v_mps'] <= 0.03 + 1e-9
+    start = np.hypot(1.0, -3.0)
+    d = [np.hypot(r['x'], r['z']) for r in rows]
+    assert min(d) < 0.8 * start, f'closest approach {min(d):.2f} m'
+
+
+def test_recorded_sim_run_replays_exactly(tmp_path):
+    """A simulator run recorded with bag_record (`sim --record`) and replayed with
+    `twoview-servo replay` under the same config: the same commands within 1e-6."""
+    bag = tmp_path / 'run'
+    s = run_sim(tmp_path, 'rec', 105, '--duration', '6', '--seed', '0', '--record', str(bag))
+    assert (bag / 'metadata.yaml').is_file()
+    out = tmp_path / 'replayed'
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
+    proc = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.cli', 'replay', str(bag),
+                           '--target-stamp', repr(s['target_stamp_s']), '--out', str(out),
+                           '--tolerance', '1e-6'], env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    agree = json.loads((out / 'agreement.json').read_text())
+    assert agree['frames_compared'] >= 40
+    assert agree['max_abs_dv'] <= 1e-6 and agree['max_abs_dw'] <= 1e-6
+    assert max(abs(r['v']) for r in s['rows']) > 0.0  # the robot was commanded to move
