@@ -17,7 +17,9 @@ replay
     whose header stamp is nearest SEC), or else the bag's ``target/image``.
     The servo starts where the recorded one did (the first recorded servo/state not
     ``idle``), at the first frame when the bag has no servo/state; frames before the start
-    are answered with zero velocity, as the controller node answers them.
+    are answered with zero velocity, as the controller node answers them. When the bag has
+    servo/state, only the frames the live servo answered are replayed (the live pipeline
+    keeps only the newest frame, so under load it may skip some).
 
     Time rule (``core.servo.ServoLoop``, the controller node's own step): servo time is the
     frame's header stamp, and saturation's dt is the time between consecutive frame stamps,
@@ -395,9 +397,14 @@ def replay(args: argparse.Namespace) -> int:
         raise ReplayError(f'bag {bag} has no camera frames')
     target, target_src = choose_target(rec, args)
     start_ns = recorded_start_ns(rec)
+    images = iter_images(str(bag))
+    answered = {int(round(st['stamp'] * 1e9)) for st in rec.states}
+    if answered:
+        # the servo sees only the frames the live one answered: a frame the live pipeline
+        # dropped (newest-only queues under load) changes dt and so the saturated command
+        images = (f for f in images if f[0] in answered)
     try:
-        frames = list(replay_frames(iter_images(str(bag)), target, rec.camera, configs, limits,
-                                    start_ns))
+        frames = list(replay_frames(images, target, rec.camera, configs, limits, start_ns))
     except ValueError as exc:  # an undecodable image, a target without features
         raise ReplayError(str(exc)) from exc
     recorded = recorded_commands(rec)
