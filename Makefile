@@ -16,9 +16,12 @@ $(STAMP): setup.py setup.cfg package.xml
 	$(PY) -m pip install -e '.[test,ros]'
 	touch $(STAMP)
 
+# exit code 3 = the run finished but did not converge (the summary says how far it ended)
 demo: $(STAMP)
 	mkdir -p $(OUT)
-	$(VENV)/bin/twoview-servo sim --json $(OUT)/demo.json --plot $(OUT)/demo.png
+	$(VENV)/bin/twoview-servo sim --json $(OUT)/demo.json --plot $(OUT)/demo.png; \
+	rc=$$?; if [ $$rc -eq 3 ]; then echo "demo: not converged, see $(OUT)/demo.json"; \
+	elif [ $$rc -ne 0 ]; then exit $$rc; fi
 
 synth: $(STAMP)
 	mkdir -p $(OUT)
