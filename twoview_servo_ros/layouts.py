@@ -582,3 +582,19 @@ def camera_to_k_p(cam: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarra
     P = np.zeros((3, 4))
     P[:, :3] = K
     return K.reshape(9).copy(), np.eye(3).reshape(9), P.reshape(12)
+
+
+RGB_ENCODINGS = ('rgb8', 'rgba8')  # colour encodings in RGB order (the others are BGR or mono)
+
+
+def matcher_input(arr: np.ndarray, encoding: str) -> tuple[np.ndarray, bool]:
+    """An image array of ``encoding`` -> ((H, W[, 3]) uint8 without alpha, is_rgb).
+
+    uint16 images are scaled to 8 bits; ``is_rgb`` tells ``FeatureMatcher`` the channel order.
+    """
+    a = np.asarray(arr)
+    if a.ndim == 3 and a.shape[2] == 4:
+        a = a[:, :, :3]
+    if a.dtype != np.uint8:
+        a = (a.astype(np.float64) / 257.0).round().astype(np.uint8)
+    return np.ascontiguousarray(a), encoding in RGB_ENCODINGS

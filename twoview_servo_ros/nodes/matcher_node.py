@@ -22,29 +22,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
 from std_srvs.srv import Trigger
 
+from .. import layouts
 from ..core import params
 from ..core.features import FeatureMatcher
 from . import conversions as conv
 from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
                      run_node, transient_local_qos)
 
-RGB_ENCODINGS = ('rgb8', 'rgba8')
 LOG_THROTTLE_S = 2.0
-
-
-def image_is_rgb(encoding: str) -> bool:
-    """Channel order of a colour encoding for ``FeatureMatcher`` (mono ignores it)."""
-    return encoding in RGB_ENCODINGS
-
-
-def to_uint8(arr: np.ndarray) -> np.ndarray:
-    """(H, W[, C]) image of uint8 or uint16 -> uint8, dropping an alpha channel."""
-    a = np.asarray(arr)
-    if a.ndim == 3 and a.shape[2] == 4:
-        a = a[:, :, :3]
-    if a.dtype != np.uint8:
-        a = (a.astype(np.float64) / 257.0).round().astype(np.uint8)
-    return np.ascontiguousarray(a)
 
 
 class MatcherNode(Node):
@@ -106,7 +91,7 @@ class MatcherNode(Node):
             self.get_logger().error(f'{what} rejected: {exc}',
                                     throttle_duration_sec=LOG_THROTTLE_S)
             return None
-        return to_uint8(arr), image_is_rgb(msg.encoding)
+        return layouts.matcher_input(arr, msg.encoding)
 
     def _on_target_image(self, msg: Image) -> None:
         dec = self._decode(msg, 'target_images')

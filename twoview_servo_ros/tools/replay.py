@@ -75,7 +75,6 @@ GEOMETRY = '/two_view/geometry'
 ODOM = '/odom'
 NODE_SECTIONS = {'matcher': 'feature_matcher', 'estimator': 'model_estimator',
                  'controller': 'switching_controller', 'policy': 'switching_controller'}
-RGB_ENCODINGS = ('rgb8', 'rgba8')  # as nodes.matcher_node.image_is_rgb
 # the topics `twoview-servo sim --record` records; a type makes bag_record subscribe at once
 # (cmd_vel is discovered: the controller may publish Twist or TwistStamped)
 RECORD_TOPICS = ('camera/image_raw:sensor_msgs/msg/Image',
@@ -95,19 +94,9 @@ class ReplayError(Exception):
 # Images and configuration
 
 
-def to_uint8(arr: np.ndarray) -> np.ndarray:
-    """(H, W[, C]) uint8 / uint16 -> uint8 without alpha (as nodes.matcher_node.to_uint8)."""
-    a = np.asarray(arr)
-    if a.ndim == 3 and a.shape[2] == 4:
-        a = a[:, :, :3]
-    if a.dtype != np.uint8:
-        a = (a.astype(np.float64) / 257.0).round().astype(np.uint8)
-    return np.ascontiguousarray(a)
-
-
 def decode_image(msg: Any) -> tuple[np.ndarray, bool]:
     """Decode a bag's sensor_msgs/Image -> (uint8 image, rgb channel order)."""
-    return to_uint8(M.image_msg_to_array(msg)), msg.encoding in RGB_ENCODINGS
+    return layouts.matcher_input(M.image_msg_to_array(msg), msg.encoding)
 
 
 def read_image_file(path: str) -> tuple[np.ndarray, bool]:
