@@ -138,7 +138,10 @@ def test_record_then_play(probe, tmp_path: Path) -> None:
     assert [M.twist_from_msg(m.message) for m in msgs if m.topic == '/cmd_vel'] == \
         [pytest.approx((0.1 * i, -0.2 * i)) for i in range(5)]
     stamps = [m.stamp_ns for m in msgs if m.topic == '/camera/image_raw']
-    assert np.all(np.diff(stamps) > 0.5 * PERIOD_S * 1e9)
+    # receive times keep the publishing rhythm over the run (single messages may bunch up
+    # on a loaded machine, so the span is checked, not each interval)
+    assert np.all(np.diff(stamps) > 0)
+    assert stamps[-1] - stamps[0] > 0.5 * (len(stamps) - 1) * PERIOD_S * 1e9
 
     # -- play it back: remap cmd_vel, publish /clock, keep transient-local
     for p in pubs.values():

@@ -150,17 +150,22 @@ class ReplayedFrame:
 def replay_frames(frames: Iterable[tuple[int, np.ndarray, bool]],
                   target: tuple[np.ndarray, bool], camera: PinholeCamera, configs: Mapping,
                   limits: VelocityLimits = VelocityLimits(),
-                  start_ns: Optional[int] = None) -> Iterator[ReplayedFrame]:
+                  start_ns: Optional[int] = None,
+                  stop_ns: Optional[int] = None) -> Iterator[ReplayedFrame]:
     """Run the node pipeline over ``frames`` (header stamp ns, image, rgb), open loop.
 
-    The servo starts at the first frame stamped >= ``start_ns`` (the first frame if None).
+    The servo starts at the first frame stamped >= ``start_ns`` (the first frame if None)
+    and is stopped, as by the stop service, from the frame stamped ``stop_ns`` on.
     """
     matcher = FeatureMatcher(configs['matcher'])
     matcher.set_target(*target)
     estimator = TwoViewEstimator(camera, configs['estimator'])
     loop = ServoLoop(configs['controller'], configs['policy'], camera.alpha_x, limits)
     for stamp_ns, image, rgb in frames:
-        if not loop.started and (start_ns is None or stamp_ns >= start_ns):
+        if stop_ns is not None and stamp_ns >= stop_ns:
+            if loop.started:
+                loop.stop()
+        elif not loop.started and (start_ns is None or stamp_ns >= start_ns):
             loop.start()
         m = matcher.match(image, rgb)
         # the matches travel as float32 in two_view/matches: the same values here
@@ -279,6 +284,23 @@ def recorded_start_ns(rec: Recorded) -> Optional[int]:
     return None
 
 
+def recorded_stop_ns(rec: Recorded) -> Optional[int]:
+    """Header stamp where the recording's trailing run of ``stopped`` states begins.
+
+    A run ends with the stop service (``twoview-servo sim`` calls it), after which the live
+    servo answers every frame with zero; the replay stops there too. A trailing no-model
+    stop is zero either way, so it needs no distinction.
+    """
+    stop = None
+    for s in rec.states:
+        if s['phase'] == 'stopped':
+            if stop is None:
+                stop = int(round(s['stamp'] * 1e9))
+        else:
+            stop = None
+    return stop
+
+
 def recorded_commands(rec: Recorded) -> dict[int, dict]:
     """Frame header stamp (ns) -> recorded {v, w, e_cx, ...} (see the module doc)."""
     out: dict[int, dict] = {}
@@ -386,6 +408,7 @@ def replay(args: argparse.Namespace) -> int:
         raise ReplayError(f'bag {bag} has no camera frames')
     target, target_src = choose_target(rec, args)
     start_ns = recorded_start_ns(rec)
+    stop_ns = recorded_stop_ns(rec)
     images = iter_images(str(bag))
     answered = {int(round(st['stamp'] * 1e9)) for st in rec.states}
     if answered:
@@ -393,7 +416,8 @@ def replay(args: argparse.Namespace) -> int:
         # dropped (newest-only queues under load) changes dt and so the saturated command
         images = (f for f in images if f[0] in answered)
     try:
-        frames = list(replay_frames(images, target, rec.camera, configs, limits, start_ns))
+        frames = list(replay_frames(images, target, rec.camera, configs, limits, start_ns,
+                                    stop_ns))
     except ValueError as exc:  # an undecodable image, a target without features
         raise ReplayError(str(exc)) from exc
     recorded = recorded_commands(rec)
