@@ -19,7 +19,8 @@ $(STAMP): setup.py setup.cfg package.xml
 # exit code 3 = the run finished but did not converge (the summary says how far it ended)
 demo: $(STAMP)
 	mkdir -p $(OUT)
-	$(VENV)/bin/twoview-servo sim --json $(OUT)/demo.json --plot $(OUT)/demo.png; \
+	$(VENV)/bin/twoview-servo sim --params config/sim_demo.yaml --json $(OUT)/demo.json \
+	    --plot $(OUT)/demo.png; \
 	rc=$$?; if [ $$rc -eq 3 ]; then echo "demo: not converged, see $(OUT)/demo.json"; \
 	elif [ $$rc -ne 0 ]; then exit $$rc; fi
 

@@ -1,0 +1,91 @@
+# The pipeline tuned for the rendered demo (make demo): twoview_servo.yaml with the epipolar
+# gains, rho and d_pi/n_z set for the mixed PyBullet scene and the (1, -3, 0 deg) start.
+# Load with: ros2 run twoview_servo_ros <node> --ros-args --params-file config/sim_demo.yaml
+# or: twoview-servo sim --params config/sim_demo.yaml
+/**:
+  ros__parameters:
+    controller:
+      T1: 40.0              # s, end of the pre-phase (eq. 6, 12)
+      T2: 80.0              # s, the outputs reach their final values (eq. 4, 5, 10, 11)
+      k_c: 0.2              # 1/s: lower than the synthetic default, rendered epipoles are noisier
+      k_t: 0.2              # 1/s
+      k_13: 0.2             # 1/s, gain on h13
+      k_33: 0.2             # 1/s, gain on h33
+      rho: 3.0              # m, about the distance of the demo start (1, -3)
+      d_over_nz: -5.0       # m, the plane H locks on in the mixed scene from the demo start
+      epipolar_increment: 0.1
+      h13_goal: psi         # 'paper' (-2/3 h13(0)) or 'psi' (h13 = gain alpha psi at T1)
+      h13_psi_gain: 2.0
+      h13_taper: false      # fade eq. 10 out over the last horizon_min_s before T2
+      output_filter: 1.0    # low-pass of the measured outputs (1: none)
+      pre_phase: true
+      blend_s: 8.0          # s, fade-out of the continuity offset after a switch
+      horizon_min_s: 20.0   # s, least time left to the homography when it starts late
+      e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular (-> homography)
+      converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554)
+      converge_h33: 0.002
+      converge_hold_s: 2.0
+    policy:
+      name: inliers         # inliers | parallax | epipole_jump | schedule | epipolar | homography
+      inlier_margin: 0.25
+      parallax_px: 3.0
+      epipole_jump_px: 40.0
+      min_dwell_s: 1.0
+      final_fraction: 0.9   # homography from final_fraction * T2 on (Prop. 6.3)
+    estimator:
+      f_method: planar      # planar | magsac | ransac | lmeds | usac_default | usac_accurate
+      f_threshold_px: 1.5
+      h_method: magsac
+      h_threshold_px: 2.5
+      min_matches: 12
+      min_inliers: 10
+      planar_ratio: 0.95
+      seed: 0
+    matcher:
+      detector: orb         # see core.features.available_detectors()
+      n_features: 1000
+      ratio: 0.8            # Lowe's ratio test
+      cross_check: true
+      max_matches: 0        # 0: keep all
+      grid_rows: 1
+      grid_cols: 1
+      min_target_features: 8
+      orb_n_levels: 3       # measured (bench): 3 pyramid levels halve the epipole error here
+
+# Per-node settings (the nodes of twoview_servo_ros.nodes). A node section beats a plain
+# `-p name:=value` on the command line (that is a /** value); override these with
+# `-p p3dx_sim:name:=value`, as `twoview-servo sim` does.
+/p3dx_sim:
+  ros__parameters:
+    scene: mixed            # planar | general | mixed
+    seed: 0
+    camera_rate_hz: 10.0
+    physics_hz: 240.0
+    camera:
+      width: 640
+      height: 480
+      hfov_deg: 60.0
+    start_x: 1.0            # m, paper frame (the paper's real-robot start)
+    start_z: -3.0
+    start_phi_deg: 0.0
+    lockstep: false
+    lockstep_timeout_s: 2.0
+/feature_matcher:
+  ros__parameters:
+    target_image_path: ''   # empty: target/image topic or the capture_target service
+/model_estimator:
+  ros__parameters:
+    camera:                 # fallback intrinsics until camera/camera_info arrives
+      alpha_x: 554.2562584220407
+      alpha_y: 554.2562584220407
+      cx: 320.0
+      cy: 239.0
+      width: 640
+      height: 480
+/switching_controller:
+  ros__parameters:
+    camera:
+      alpha_x: 554.2562584220407
+    use_stamped: false
+    autostart: false
+    watchdog_timeout_s: 0.5
