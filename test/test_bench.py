@@ -3,19 +3,16 @@
 Behaviour only, no timing thresholds: the machine running the tests may be slow or loaded.
 The ROS part runs when rclpy is importable (three node processes on a private domain).
 """
-import importlib.util
 import json
 import math
 import os
 
 import pytest
 
-pytest.importorskip('pybullet')
 
 from twoview_servo_ros import cli  # noqa: E402
 from twoview_servo_ros.tools import bench  # noqa: E402
 
-HAVE_RCLPY = importlib.util.find_spec('rclpy') is not None
 DOMAIN_ID = 187
 STAGES = ('image_conversion', 'detect_describe', 'match', 'F', 'H', 'controller',
           'message_encoding')
@@ -34,8 +31,6 @@ def result(tmp_path_factory):
     out = tmp_path_factory.mktemp('bench') / 'bench.json'
     argv = ['bench', '--quick', '--frames', '4', '--json', str(out), '--quiet',
             '--domain-id', str(DOMAIN_ID), '--ros-duration', '1.5', '--rates', '30', '60']
-    if not HAVE_RCLPY:
-        argv.append('--no-ros')
     env_before = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     affinity = os.sched_getaffinity(0)
@@ -87,7 +82,6 @@ def test_sim_figures(result):
         assert positive(sim[k]), k
 
 
-@pytest.mark.skipif(not HAVE_RCLPY, reason='rclpy not installed')
 def test_ros_figures(result):
     ros = result['ros']
     assert positive(ros['latency_ms']['median']) and positive(ros['latency_ms']['p99'])

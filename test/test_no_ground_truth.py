@@ -10,9 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
-
-rclpy = pytest.importorskip('rclpy')
+import rclpy  # noqa: E402 - an install requirement of the test extra, never skipped
 from rclpy.context import Context  # noqa: E402
 
 DOMAIN_ID = 103

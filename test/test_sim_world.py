@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-p = pytest.importorskip('pybullet')
+import pybullet as p  # noqa: E402 - an install requirement, never skipped
 
 from twoview_servo_ros.core import p3dx  # noqa: E402
 from twoview_servo_ros.core.camera import PinholeCamera  # noqa: E402
@@ -301,7 +301,7 @@ def test_close_is_idempotent():
 
 
 def test_write_png_round_trip(tmp_path):
-    cv2 = pytest.importorskip('cv2')
+    import cv2
     img = np.random.default_rng(3).integers(0, 256, (13, 17, 3), dtype=np.uint8)
     write_png(tmp_path / 'a.png', img)
     back = cv2.imread(str(tmp_path / 'a.png'), cv2.IMREAD_COLOR)[:, :, ::-1]

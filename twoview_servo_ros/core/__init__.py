@@ -1,4 +1,4 @@
 """Pure numpy/OpenCV core: models, estimation, trajectories, controllers, synthetic loop.
 
-Nothing under ``core`` imports rclpy or pybullet.
+Nothing under ``core`` imports the ROS client library or the physics engine.
 """
