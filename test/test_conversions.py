@@ -6,7 +6,6 @@ import array
 import numpy as np
 import pytest
 
-pytest.importorskip('sensor_msgs.msg', reason='ROS 2 message packages not installed')
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
