@@ -197,12 +197,17 @@ class SectionParams:
 # Diagnostics
 
 
+LOG_THROTTLE_S = 2.0  # one log line per this many seconds for a repeated bad input
+
+
 class Diagnostics:
     """One DiagnosticStatus for the node on ``diagnostics``, published on a wall timer.
 
     ``count(key)`` increments a counter (rejected inputs and the like); ``set_state(level,
     message)`` records the current state (``DiagnosticStatus.OK / WARN / ERROR``). The state
-    is also published at once whenever it changes.
+    is also published at once whenever it changes. ``decode(convert, msg, what)`` is the one
+    way a handler turns a message into data: a ``ValueError`` becomes a throttled error line
+    and a ``rejected_<what>`` count, and the handler gets None.
     """
 
     OK = DiagnosticStatus.OK
@@ -218,6 +223,15 @@ class Diagnostics:
         self.message = 'starting'
         self.pub = node.create_publisher(DiagnosticArray, 'diagnostics', 10)
         self.timer = node.create_timer(period_s, self.publish, clock=steady_clock())
+
+    def decode(self, convert: Callable[[Any], Any], msg: Any, what: str) -> Any:
+        try:
+            return convert(msg)
+        except ValueError as exc:
+            self.count(f'rejected_{what}')
+            self.node.get_logger().error(f'{what} rejected: {exc}',
+                                         throttle_duration_sec=LOG_THROTTLE_S)
+            return None
 
     def count(self, key: str, n: int = 1) -> int:
         self.counters[key] = self.counters.get(key, 0) + n

@@ -36,10 +36,9 @@ from ..core import params
 from ..core.p3dx import VelocityLimits
 from ..core.servo import ServoLoop
 from . import conversions as conv
-from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
-                     run_node, steady_clock)
+from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
+                     latest_only_qos, run_node, steady_clock)
 
-LOG_THROTTLE_S = 2.0
 _LIMITS = VelocityLimits()
 
 
@@ -104,13 +103,10 @@ class ControllerNode(Node):
         self.get_logger().info('parameters changed: controller rebuilt')
 
     def _on_info(self, msg: CameraInfo) -> None:
-        try:
-            alpha = conv.camera_info_to_camera(msg).alpha_x
-        except ValueError as exc:
-            self.diag.count('rejected_camera_info')
-            self.get_logger().error(f'camera_info rejected: {exc}',
-                                    throttle_duration_sec=LOG_THROTTLE_S)
+        cam = self.diag.decode(conv.camera_info_to_camera, msg, 'camera_info')
+        if cam is None:
             return
+        alpha = cam.alpha_x
         if alpha != self.alpha_x or not self.alpha_from_info:
             self.alpha_x, self.alpha_from_info = alpha, True
             self.get_logger().info(f'alpha_x = {alpha:.3f} px from camera_info')
@@ -157,12 +153,8 @@ class ControllerNode(Node):
 
     # -- the loop ----------------------------------------------------------------------------
     def _on_geometry(self, msg: Float64MultiArray) -> None:
-        try:
-            g = conv.geometry_from_msg(msg)
-        except ValueError as exc:
-            self.diag.count('rejected_geometry')
-            self.get_logger().error(f'geometry rejected: {exc}',
-                                    throttle_duration_sec=LOG_THROTTLE_S)
+        g = self.diag.decode(conv.geometry_from_msg, msg, 'geometry')
+        if g is None:
             return
         now = self.get_clock().now().nanoseconds
         self.last_geometry_time = now

@@ -25,7 +25,6 @@ from . import conversions as conv
 from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
                      run_node)
 
-LOG_THROTTLE_S = 2.0
 _DEFAULT_CAMERA = PinholeCamera()
 
 
@@ -63,12 +62,8 @@ class EstimatorNode(Node):
         self.estimator = TwoViewEstimator(self.camera, params.build('estimator', flat))
 
     def _on_info(self, msg: CameraInfo) -> None:
-        try:
-            cam = conv.camera_info_to_camera(msg)
-        except ValueError as exc:
-            self.diag.count('rejected_camera_info')
-            self.get_logger().error(f'camera_info rejected: {exc}',
-                                    throttle_duration_sec=LOG_THROTTLE_S)
+        cam = self.diag.decode(conv.camera_info_to_camera, msg, 'camera_info')
+        if cam is None:
             return
         if cam != self.camera or not self.camera_from_info:
             self.get_logger().info(f'intrinsics from camera_info: {cam}')
@@ -76,13 +71,10 @@ class EstimatorNode(Node):
             self.estimator = TwoViewEstimator(cam, self.estimator.config)
 
     def _on_matches(self, msg: PointCloud2) -> None:
-        try:
-            cur, tgt, _ = conv.matches_from_msg(msg)
-        except ValueError as exc:
-            self.diag.count('rejected_matches')
-            self.get_logger().error(f'matches rejected: {exc}',
-                                    throttle_duration_sec=LOG_THROTTLE_S)
+        dec = self.diag.decode(conv.matches_from_msg, msg, 'matches')
+        if dec is None:
             return
+        cur, tgt, _ = dec
         stamp = conv.stamp_to_sec(msg.header.stamp)
         g = self.estimator(cur, tgt, stamp)
         self.diag.count('frames')

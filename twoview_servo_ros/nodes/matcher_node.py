@@ -26,10 +26,8 @@ from .. import layouts
 from ..core import params
 from ..core.features import FeatureMatcher
 from . import conversions as conv
-from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
-                     run_node, transient_local_qos)
-
-LOG_THROTTLE_S = 2.0
+from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
+                     latest_only_qos, run_node, transient_local_qos)
 
 
 class MatcherNode(Node):
@@ -84,14 +82,8 @@ class MatcherNode(Node):
             self.get_logger().error(f'target image {path!r} rejected: {exc}')
 
     def _decode(self, msg: Image, what: str) -> Optional[tuple[np.ndarray, bool]]:
-        try:
-            arr = conv.image_msg_to_array(msg)
-        except ValueError as exc:
-            self.diag.count(f'rejected_{what}')
-            self.get_logger().error(f'{what} rejected: {exc}',
-                                    throttle_duration_sec=LOG_THROTTLE_S)
-            return None
-        return layouts.matcher_input(arr, msg.encoding)
+        arr = self.diag.decode(conv.image_msg_to_array, msg, what)
+        return None if arr is None else layouts.matcher_input(arr, msg.encoding)
 
     def _on_target_image(self, msg: Image) -> None:
         dec = self._decode(msg, 'target_images')
