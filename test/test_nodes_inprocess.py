@@ -311,3 +311,72 @@ def test_controller_publishes_zero_on_shutdown(ctx):
         ex.remove_node(probe.node)
         probe.node.destroy_node()
         ex.shutdown()
+
+
+LOST_TARGET_DOMAIN_ID = 162
+
+
+def test_lost_target_stops_reports_and_resumes():
+    """Images that match nothing (a blank, uniformly grey view) while the servo drives: the
+    controller commands zero at once (no valid model), says why on servo/state and in its
+    diagnostics, and drives again when the target is back in view."""
+    c = Context()
+    rclpy.init(context=c, domain_id=LOST_TARGET_DOMAIN_ID)
+    ex, matcher, estimator, controller, probe = make_pipeline(c)
+    states = []  # (arrival, state)
+    probe.node.create_subscription(
+        Float64MultiArray, 'servo/state',
+        lambda m: states.append((time.monotonic(), conv.state_from_msg(m))), 100)
+    grey = np.full((480, 640, 3), 128, np.uint8)
+
+    def feed(img, cond, timeout_s):
+        """Images at about 10 Hz until cond() holds; the stamp of the first one."""
+        first = None
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            msg = probe.image(img)
+            first = conv.stamp_to_sec(msg.header.stamp) if first is None else first
+            probe.image_pub.publish(msg)
+            spin_until(ex, lambda: False, 0.1)
+            if cond(first):
+                return first
+        pytest.fail(f'timed out after {timeout_s:g} s')
+
+    def moving(_):
+        return bool(probe.got['cmd']) and (probe.got['cmd'][-1][1].linear.x != 0.0
+                                           or probe.got['cmd'][-1][1].angular.z != 0.0)
+
+    def answered(stamp):
+        return any(s['stamp'] >= stamp for _, s in states)
+
+    try:
+        tgt, cur = plane_pair()
+        matcher.matcher.set_target(tgt, True)
+        feed(cur, moving, 15.0)
+        assert states[-1][1]['delta'] >= 0, states[-1]
+        # the target leaves the view
+        lost = feed(grey, answered, 10.0)
+        t_first, first = next((t, s) for t, s in states if s['stamp'] >= lost)
+        assert first['v'] == 0.0 and first['w'] == 0.0
+        assert first['delta'] == -1 and first['phase'] == 'stopped'
+        assert 'too few matches' in first['reason'], first['reason']
+        # it stays stopped while the view stays blank, and the diagnostics say why
+        t_end = time.monotonic() + 1.0
+        feed(grey, lambda _: time.monotonic() > t_end, 5.0)
+        spin_until(ex, lambda: False, 0.3)
+        blank = [s for _, s in states if s['stamp'] >= lost]
+        assert len(blank) >= 3
+        assert all(s['v'] == 0.0 and s['w'] == 0.0 and s['delta'] == -1 for s in blank)
+        cmds = [m for t, m in probe.got['cmd'] if t >= t_first]
+        assert cmds and all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in cmds)
+        assert controller.diag.level == controller.diag.WARN
+        assert 'too few matches' in controller.diag.message, controller.diag.message
+        # the target is back: it drives again and the report clears
+        feed(cur, moving, 15.0)
+        back = states[-1][1]
+        assert back['delta'] >= 0 and (back['v'] != 0.0 or back['w'] != 0.0), back
+        assert 'no valid model' not in back['reason']
+        assert controller.diag.level == controller.diag.OK, controller.diag.message
+    finally:
+        teardown(ex, matcher, estimator, controller, probe.node)
+        rclpy.try_shutdown(context=c)

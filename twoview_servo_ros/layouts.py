@@ -31,6 +31,9 @@ servo/state, std_msgs/Float64MultiArray, ``SERVO_STATE_LAYOUT_VERSION`` = 1, 16 
 
   ``delta``: 1 epipolar, 0 homography, -1 none (the paper's switching variable);
   ``phase_code`` indexes ``SERVO_PHASES``; measured and desired outputs may be NaN.
+  ``layout.dim`` names the fields; when the controller gives a reason for its command (why
+  the model was selected, or why the robot is stopped: "no valid model: too few matches"),
+  one extra dimension of size 0 labelled ``'reason:<text>'`` carries it, as in the geometry.
 
 sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8, mono16 (and the 8UC1/8UC3/8UC4/16UC1
 aliases) <-> numpy (H, W) or (H, W, C), row padding (step > width * bpp) honoured.
@@ -263,6 +266,16 @@ SERVO_STATE_FIELDS: tuple[str, ...] = (
 )
 SERVO_STATE_LEN = len(SERVO_STATE_FIELDS)  # 16
 SERVO_STATE_DIMS: tuple[Dim, ...] = _dims([(f, 1) for f in SERVO_STATE_FIELDS])
+
+
+def state_dims(reason: str = '') -> list[Dim]:
+    """``layout.dim`` for a servo-state message: the field labels, then the reason if any."""
+    dims = list(SERVO_STATE_DIMS)
+    if reason:
+        dims.append((REASON_PREFIX + str(reason), 0, 0))
+    return dims
+
+
 # phase_code -> name. 'pre' is the orientation pre-phase 0 <= t <= T1 (eq. 6 / eq. 12),
 # 'tracking' T1 < t <= T2 (eq. 4-5 / eq. 10-11), 'final' t > T2 (desired outputs at 0).
 SERVO_PHASES: tuple[str, ...] = ('idle', 'pre', 'tracking', 'final', 'stopped')

@@ -16,6 +16,10 @@ Outputs: ``cmd_vel`` (Twist, or TwistStamped when ``use_stamped``) and ``servo/s
 - Idle until the ``start`` service (std_srvs/Trigger) or ``autostart``; ``stop`` halts. While
   idle or stopped every geometry is answered with a zero command.
 - Converged: zero velocity and one "converged" log line.
+- No valid model (the target out of view, too few matches, degenerate geometry): zero
+  velocity on that very frame; servo/state has delta = -1, phase ``stopped`` and the reason
+  in its ``reason:`` label, the diagnostics state turns WARN with the same reason, and the
+  servo resumes (ramping up from zero) at the next frame with a valid model.
 - Watchdog: no geometry for ``watchdog_timeout_s`` (node clock) -> zero velocity, a warning
   and the diagnostics state say why. When geometry returns the servo resumes ON THE SERVO
   CLOCK: the desired trajectories are functions of the image stamps, so the time spent
@@ -74,6 +78,7 @@ class ControllerNode(Node):
         self.prev_cmd_time: Optional[int] = None  # node clock, ns (for the watchdog)
         self.last_geometry_time: Optional[int] = None
         self.stale = False
+        self.model_lost = False  # the last frame had no valid model (robot stopped)
 
         self.cmd_pub = self.create_publisher(TwistStamped if self.use_stamped else Twist,
                                              'cmd_vel', 10)
@@ -116,6 +121,7 @@ class ControllerNode(Node):
     def _start(self) -> None:
         self.loop.start()
         self.converged_logged = False
+        self.model_lost = False
         self.diag.set_state(Diagnostics.OK, 'servoing')
         self.get_logger().info('servo started')
 
@@ -164,6 +170,7 @@ class ControllerNode(Node):
             self.get_logger().info('geometry is back: servo resumes on the servo clock')
             self.diag.set_state(Diagnostics.OK, 'servoing' if self.started else 'idle')
         v, w, state, out = self.loop.step(g)
+        state['reason'] = out.reason if out is not None else 'not started'
         if out is None:  # not started: every frame is answered with a zero
             pass
         elif out.converged:
@@ -172,9 +179,15 @@ class ControllerNode(Node):
                 self.get_logger().info(f'converged at t_servo = {state["t_servo"]:.2f} s')
                 self.diag.set_state(Diagnostics.OK, 'converged')
         elif out.delta < 0:
+            self.model_lost = True
             self.diag.count('frames_without_model')
-            self.get_logger().warn(f'no valid model, robot stopped: {out.reason}',
-                                   throttle_duration_sec=LOG_THROTTLE_S)
+            why = f'no valid model, robot stopped: {out.reason}'
+            self.get_logger().warn(why, throttle_duration_sec=LOG_THROTTLE_S)
+            self.diag.set_state(Diagnostics.WARN, why)
+        elif self.model_lost:
+            self.model_lost = False
+            self.get_logger().info('valid model again: servo resumes')
+            self.diag.set_state(Diagnostics.OK, 'servoing')
         self._publish_cmd(v, w, conv.sec_to_stamp(g.stamp))
         self._publish_state(state)
 

@@ -109,13 +109,20 @@ def geometry_from_msg(msg: Float64MultiArray) -> TwoViewGeometry:
 
 
 def state_to_msg(state: Mapping[str, Any] | Any) -> Float64MultiArray:
-    """Servo state (mapping or dataclass, see ``layouts.state_to_array``) -> Float64MultiArray."""
-    return _multiarray(layouts.state_to_array(state), layouts.SERVO_STATE_DIMS)
+    """Servo state (mapping or dataclass, see ``layouts.state_to_array``) -> Float64MultiArray.
+
+    A ``reason`` entry of a mapping travels in a ``reason:`` dim label.
+    """
+    reason = state.get('reason', '') if isinstance(state, Mapping) else ''
+    return _multiarray(layouts.state_to_array(state), layouts.state_dims(reason or ''))
 
 
 def state_from_msg(msg: Float64MultiArray) -> dict[str, Any]:
-    """Float64MultiArray (servo state layout v1) -> dict (see ``layouts.state_from_array``)."""
-    return layouts.state_from_array(_multiarray_data(msg))
+    """Float64MultiArray (servo state layout v1) -> dict (see ``layouts.state_from_array``)
+    with ``reason`` ('' when the message carries none)."""
+    out = layouts.state_from_array(_multiarray_data(msg))
+    out['reason'] = layouts.reason_from_labels([d.label for d in msg.layout.dim])
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
