@@ -1,5 +1,7 @@
 """Each node module runs as its own process with the package params file, shows up in the
-ROS graph (and answers its service), and exits 0 on SIGINT."""
+ROS graph (and answers its service), and exits 0 on SIGINT; a driving controller's last
+cmd_vel on SIGINT is a zero."""
+import math
 import os
 import signal
 import subprocess
@@ -15,6 +17,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 DOMAIN_ID = 102
+SIGINT_DOMAIN_ID = 161  # the driving-controller SIGINT test, its own graph
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / 'config' / 'twoview_servo.yaml'
 # module -> (node name, a service it offers or None)
@@ -26,8 +29,8 @@ NODES = {
 }
 
 
-def child_env() -> dict:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+def child_env(domain_id: int = DOMAIN_ID) -> dict:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
     return env
@@ -112,3 +115,88 @@ def test_sigint_exits_zero(procs):
         out = p.stdout.read()
         assert rc == 0, f'{mod} exited {rc}: {out[-2000:]}'
         assert 'Traceback' not in out, out[-2000:]
+
+
+def driving_geometry(stamp: float, alpha_x: float):
+    """A valid F and H of a robot at (1, -3, 10 deg) from the target: the servo drives."""
+    import numpy as np
+    from twoview_servo_ros.core import models
+    from twoview_servo_ros.core.frames import Pose2D
+    from twoview_servo_ros.core.geometry_types import TwoViewGeometry
+    pose = Pose2D(1.0, -3.0, math.radians(10.0))
+    e_cx, e_tx = models.epipoles(pose, alpha_x)
+    return TwoViewGeometry(
+        stamp=stamp, n_matches=200, F=models.fundamental(pose, alpha_x),
+        H=models.homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, alpha_x), e_cx=e_cx,
+        e_tx=e_tx, f_inliers=180, h_inliers=120, f_residual_px=0.3, h_residual_px=0.5,
+        parallax_px=4.0, epipole_jump_px=0.0, f_valid=True, h_valid=True)
+
+
+def test_sigint_while_driving_ends_with_zero_velocity():
+    """switching_controller as a process, started by its service and fed geometry that makes
+    it drive; SIGINT while geometry still flows: exit code 0 and the LAST cmd_vel is zero."""
+    from geometry_msgs.msg import Twist
+    from std_msgs.msg import Float64MultiArray
+    from twoview_servo_ros.core.params import load_params_file
+    from twoview_servo_ros.nodes import conversions as conv
+    alpha_x = float(load_params_file(str(PARAMS), 'switching_controller')['camera.alpha_x'])
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'twoview_servo_ros.nodes.controller_node', '--ros-args',
+         '--params-file', str(PARAMS)],
+        env=child_env(SIGINT_DOMAIN_ID), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=SIGINT_DOMAIN_ID)
+    node = rclpy.create_node('sigint_probe', context=ctx)
+    cmds = []
+    node.create_subscription(Twist, 'cmd_vel', lambda m: cmds.append(conv.twist_from_msg(m)),
+                             1000)
+    pub = node.create_publisher(Float64MultiArray, 'two_view/geometry', 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    k = [0]
+
+    def feed(seconds: float) -> None:
+        """Geometry at 20 Hz for ``seconds``, stamps 50 ms apart."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pub.publish(conv.geometry_to_msg(driving_geometry(100.0 + 0.05 * k[0], alpha_x)))
+            k[0] += 1
+            t_next = time.monotonic() + 0.05
+            while time.monotonic() < t_next:
+                ex.spin_once(timeout_sec=0.01)
+
+    try:
+        assert wait_for_node(node, 'switching_controller', 30.0), 'controller not in the graph'
+        ex.remove_node(node)  # call() spins the probe on its own executor
+        try:
+            assert call(node, 'start', 20.0).success
+        finally:
+            ex.add_node(node)
+        end = time.monotonic() + 20.0
+        while not any(v != 0.0 for v, _ in cmds) and time.monotonic() < end:
+            feed(0.2)
+        assert any(v != 0.0 for v, _ in cmds), f'never drove: {cmds[-5:]}'
+        feed(0.5)
+        assert cmds[-1] != (0.0, 0.0), cmds[-5:]
+        n_before = len(cmds)
+        proc.send_signal(signal.SIGINT)
+        end = time.monotonic() + 15.0
+        while proc.poll() is None and time.monotonic() < end:
+            feed(0.1)  # geometry keeps coming while it shuts down
+        assert proc.poll() is not None, 'the controller ignored SIGINT'
+        t_drain = time.monotonic() + 1.0
+        while time.monotonic() < t_drain:
+            ex.spin_once(timeout_sec=0.05)
+        out = proc.stdout.read()
+        assert proc.returncode == 0, f'exit code {proc.returncode}: {out[-2000:]}'
+        assert 'Traceback' not in out, out[-2000:]
+        assert len(cmds) > n_before, 'no cmd_vel after SIGINT'
+        assert cmds[-1] == (0.0, 0.0), f'last cmd_vel {cmds[-1]} (of {cmds[-5:]})'
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
