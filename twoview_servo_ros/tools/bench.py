@@ -687,15 +687,25 @@ def sim_figures(scene: str, seed: int, poses: Sequence[Pose2D], n: int,
 # ROS nodes
 
 
-def peak_rss_mb(pid: int) -> float:
-    """VmHWM of a process in MB (NaN when /proc is unreadable)."""
+def proc_status_mb(pid: int, field: str) -> float:
+    """A size field of /proc/PID/status (``VmRSS``, ``VmHWM``...) in MB; NaN if unreadable."""
     try:
         for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-            if line.startswith('VmHWM:'):
+            if line.startswith(field + ':'):
                 return int(line.split()[1]) / 1024.0
     except (OSError, ValueError, IndexError):
         pass
     return float('nan')
+
+
+def peak_rss_mb(pid: int) -> float:
+    """VmHWM of a process in MB (NaN when /proc is unreadable)."""
+    return proc_status_mb(pid, 'VmHWM')
+
+
+def rss_mb(pid: int) -> float:
+    """VmRSS (the resident set now) of a process in MB (NaN when /proc is unreadable)."""
+    return proc_status_mb(pid, 'VmRSS')
 
 
 def _parse_cpus(spec: str, timing_cpu: int, allowed: set[int]) -> set[int]:
@@ -709,27 +719,22 @@ def _parse_cpus(spec: str, timing_cpu: int, allowed: set[int]) -> set[int]:
     return cpus
 
 
-def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamera,
-                target_rgb: np.ndarray, frames_rgb: Sequence[np.ndarray], cpus: set[int],
-                durations: tuple[float, float], log: Log) -> dict[str, Any]:
-    """Images at each rate through the three node processes; latency, drops, backlog, RSS."""
-    import rclpy
-    from geometry_msgs.msg import TwistStamped
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import CameraInfo, Image, PointCloud2
-    from std_msgs.msg import Float64MultiArray, Header
-
-    from ..nodes import conversions as conv
-    from .sim_run import stop_children
-
+def ros_env(args: argparse.Namespace) -> tuple[int, dict[str, str]]:
+    """The domain id (``--domain-id``, else the environment, else the default) and the
+    environment of the node processes (localhost discovery, this checkout first on the path)."""
     domain = args.domain_id if args.domain_id is not None else int(
         os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN_ID))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     root = str(Path(__file__).resolve().parents[2])
     env['PYTHONPATH'] = os.pathsep.join(filter(None, [root, env.get('PYTHONPATH', '')]))
+    return domain, env
+
+
+def start_nodes(params_file: str, camera: PinholeCamera, cpus: set[int],
+                env: dict[str, str]) -> dict[str, subprocess.Popen]:
+    """``feature_matcher``, ``model_estimator`` and ``switching_controller`` (autostart,
+    TwistStamped) as processes on ``cpus``, logging warnings only, output discarded."""
     sets = {'matcher_node': {}, 'estimator_node': {},
             'controller_node': {'autostart': 'true', 'use_stamped': 'true',
                                 'camera.alpha_x': repr(float(camera.alpha_x))}}
@@ -747,92 +752,138 @@ def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamer
                                           stderr=subprocess.DEVNULL)
     finally:
         os.sched_setaffinity(0, own)
+    return procs
 
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    node = rclpy.create_node('bench_publisher', context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    latest = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-    latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    img_pub = node.create_publisher(Image, 'camera/image_raw', latest)
-    info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', latest)
-    tgt_pub = node.create_publisher(Image, 'target/image', latched)
-    rec: dict[str, Any] = {'published': {}, 'cmd': [], 'geom': [], 'n_pub': 0,
-                           'geom_at': {}, 'matches_at': {}}
 
-    def on_cmd(msg: TwistStamped) -> None:
-        now = time.time_ns()
-        key = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1e3)
-        rec['cmd'].append((key, now, rec['n_pub']))
+class RosRig:
+    """This process's side of the ROS measurements: publishes the frames (rgb8) and
+    camera_info on a private context, records when matches, geometry and cmd_vel come back.
 
-    def on_geom(msg: Float64MultiArray) -> None:
-        now = time.time_ns()
-        a = np.asarray(msg.data)
-        if a.size > 2:
-            key = round(float(a[1]) * 1e6)
-            rec['geom'].append((key, int(a[2])))
-            rec['geom_at'][key] = now
+    ``rec``: ``published`` {stamp key (us): (publish ns, index)}, ``cmd`` [(key, arrival ns,
+    frames published by then)], ``geom`` [(key, n_matches)], ``geom_at`` / ``matches_at``
+    {key: arrival ns}.
+    """
 
-    def on_matches(msg: PointCloud2) -> None:
-        st = msg.header.stamp
-        rec['matches_at'][round((st.sec * 1_000_000_000 + st.nanosec) / 1e3)] = time.time_ns()
+    def __init__(self, domain: int, camera: PinholeCamera,
+                 frames_rgb: Sequence[np.ndarray]) -> None:
+        import rclpy
+        from geometry_msgs.msg import TwistStamped
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+        from std_msgs.msg import Float64MultiArray, Header
 
-    node.create_subscription(TwistStamped, 'cmd_vel', on_cmd, 1000)
-    node.create_subscription(Float64MultiArray, 'two_view/geometry', on_geom, 1000)
-    node.create_subscription(PointCloud2, 'two_view/matches', on_matches, 1000)
-    msgs = [conv.array_to_image_msg(f, 'rgb8', Header(frame_id='camera_optical_frame'))
-            for f in frames_rgb]
-    info = conv.camera_to_camera_info(camera, Header(frame_id='camera_optical_frame'))
+        from ..nodes import conversions as conv
+        self.rclpy, self.conv, self.Header = rclpy, conv, Header
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = node = rclpy.create_node('bench_publisher', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(node)
+        latest = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.VOLATILE)
+        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.img_pub = node.create_publisher(Image, 'camera/image_raw', latest)
+        self.info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', latest)
+        self.tgt_pub = node.create_publisher(Image, 'target/image', latched)
+        self.rec: dict[str, Any] = {'published': {}, 'cmd': [], 'geom': [], 'n_pub': 0,
+                                    'geom_at': {}, 'matches_at': {}}
+        rec = self.rec
 
-    def publish(k: int) -> int:
+        def on_cmd(msg: TwistStamped) -> None:
+            now = time.time_ns()
+            st = msg.header.stamp
+            rec['cmd'].append((round((st.sec * 1_000_000_000 + st.nanosec) / 1e3), now,
+                               rec['n_pub']))
+
+        def on_geom(msg: Float64MultiArray) -> None:
+            now = time.time_ns()
+            a = np.asarray(msg.data)
+            if a.size > 2:
+                key = round(float(a[1]) * 1e6)
+                rec['geom'].append((key, int(a[2])))
+                rec['geom_at'][key] = now
+
+        def on_matches(msg: PointCloud2) -> None:
+            st = msg.header.stamp
+            rec['matches_at'][round((st.sec * 1_000_000_000 + st.nanosec) / 1e3)] = \
+                time.time_ns()
+
+        node.create_subscription(TwistStamped, 'cmd_vel', on_cmd, 1000)
+        node.create_subscription(Float64MultiArray, 'two_view/geometry', on_geom, 1000)
+        node.create_subscription(PointCloud2, 'two_view/matches', on_matches, 1000)
+        self.msgs = [conv.array_to_image_msg(f, 'rgb8', Header(frame_id='camera_optical_frame'))
+                     for f in frames_rgb]
+        self.info = conv.camera_to_camera_info(camera, Header(frame_id='camera_optical_frame'))
+
+    def publish(self, k: int) -> int:
+        """Publish frame ``k`` (cyclically) stamped now; returns the stamp in ns."""
         ns = (time.time_ns() // 1000) * 1000
-        stamp = conv.sec_to_stamp(0.0)
+        stamp = self.conv.sec_to_stamp(0.0)
         stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
-        msg = msgs[k % len(msgs)]
+        msg = self.msgs[k % len(self.msgs)]
         msg.header.stamp = stamp
-        info.header.stamp = stamp
-        info_pub.publish(info)
-        img_pub.publish(msg)
-        rec['n_pub'] += 1
-        rec['published'][ns // 1000] = (ns, rec['n_pub'] - 1)
+        self.info.header.stamp = stamp
+        self.info_pub.publish(self.info)
+        self.img_pub.publish(msg)
+        self.rec['n_pub'] += 1
+        self.rec['published'][ns // 1000] = (ns, self.rec['n_pub'] - 1)
         return ns
 
-    out: dict[str, Any] = {'domain_id': domain, 'cpus': sorted(cpus), 'rates': []}
-    try:
-        # nodes up, target latched, then frames at 5 Hz until a geometry with matches returns
-        end = time.monotonic() + (60.0 if not args.quick else 45.0)
+    def wait_ready(self, procs: dict[str, subprocess.Popen], target_rgb: np.ndarray,
+                   timeout_s: float) -> None:
+        """Nodes up, target latched, then frames at 5 Hz until a geometry with matches."""
+        end = time.monotonic() + timeout_s
         names = set(NODE_MODULES.values())
-        while time.monotonic() < end and not names <= set(node.get_node_names()):
-            ex.spin_once(timeout_sec=0.1)
+        while time.monotonic() < end and not names <= set(self.node.get_node_names()):
+            self.ex.spin_once(timeout_sec=0.1)
             if any(p.poll() is not None for p in procs.values()):
                 raise RuntimeError('a node process exited during start-up')
-        tmsg = conv.array_to_image_msg(target_rgb, 'rgb8', Header(frame_id='camera'))
-        tgt_pub.publish(tmsg)
+        tmsg = self.conv.array_to_image_msg(target_rgb, 'rgb8', self.Header(frame_id='camera'))
+        self.tgt_pub.publish(tmsg)
         k = 0
-        while time.monotonic() < end and not any(n > 0 for _, n in rec['geom']):
-            publish(k)
+        while time.monotonic() < end and not any(n > 0 for _, n in self.rec['geom']):
+            self.publish(k)
             k += 1
             t_next = time.monotonic() + 0.2
             while time.monotonic() < t_next:
-                ex.spin_once(timeout_sec=0.02)
-        if not any(n > 0 for _, n in rec['geom']):
+                self.ex.spin_once(timeout_sec=0.02)
+        if not any(n > 0 for _, n in self.rec['geom']):
             raise RuntimeError('no geometry with matches came back from the nodes')
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamera,
+                target_rgb: np.ndarray, frames_rgb: Sequence[np.ndarray], cpus: set[int],
+                durations: tuple[float, float], log: Log) -> dict[str, Any]:
+    """Images at each rate through the three node processes; latency, drops, backlog, RSS."""
+    from .sim_run import stop_children
+
+    domain, env = ros_env(args)
+    procs = start_nodes(params_file, camera, cpus, env)
+    out: dict[str, Any] = {'domain_id': domain, 'cpus': sorted(cpus), 'rates': []}
+    rig: Optional[RosRig] = None
+    try:
+        rig = RosRig(domain, camera, frames_rgb)
+        rig.wait_ready(procs, target_rgb, 60.0 if not args.quick else 45.0)
         for rate, dur in zip(args.rates, durations * len(args.rates)):
-            rr = _ros_rate(ex, rec, publish, float(rate), dur)
+            rr = _ros_rate(rig.ex, rig.rec, rig.publish, float(rate), dur)
             out['rates'].append(rr)
             log(f'ROS {rate:g} Hz: latency median {rr["latency_ms"]["median"]:.1f} ms, '
                 f'dropped {rr["dropped_frames"]}/{rr["published"]}')
         out['peak_rss_mb'] = {NODE_MODULES[m]: peak_rss_mb(p.pid) for m, p in procs.items()}
     finally:
         codes = stop_children(procs)
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        if rig is not None:
+            rig.close()
     out['exit_codes'] = {NODE_MODULES[m]: c for m, c in codes.items()}
     primary = out['rates'][0]
     for key in ('latency_ms', 'input_hz', 'dropped_frames', 'max_backlog', 'backlog_growing'):
@@ -841,8 +892,13 @@ def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamer
 
 
 def _ros_rate(ex: Any, rec: dict, publish: Callable[[int], int], rate: float,
-              duration: float) -> dict[str, Any]:
-    """Publish at ``rate`` for ``duration`` s, then drain; the figures of this rate."""
+              duration: float, tick: Optional[Callable[[float], None]] = None
+              ) -> dict[str, Any]:
+    """Publish at ``rate`` for ``duration`` s, then drain; the figures of this rate.
+
+    ``tick(seconds since the first frame)``, when given, is called between frames (the load
+    benchmark samples the nodes' memory there).
+    """
     period = 1.0 / rate
     keys = []
     t0 = time.monotonic()
@@ -852,6 +908,8 @@ def _ros_rate(ex: Any, rec: dict, publish: Callable[[int], int], rate: float,
         due = t0 + k * period
         if due > t0 + duration:
             break
+        if tick is not None:
+            tick(now - t0)
         if now >= due:
             keys.append(publish(k) // 1000)
             k += 1
@@ -885,7 +943,8 @@ def _ros_rate(ex: Any, rec: dict, publish: Callable[[int], int], rate: float,
     return {'rate_hz': rate, 'input_hz': (len(keys) - 1) / t_pub if len(keys) > 1 else 0.0,
             'duration_s': t_pub, 'published': len(keys), 'geometry': len(geoms),
             'commands': len(lat), 'dropped_frames': len(keys) - len(geoms),
-            'latency_ms': stats(lat), 'max_backlog': int(max(backlog)) if backlog else 0,
+            'latency_ms': stats(lat), 'latency_max_ms': float(max(lat)) if lat else math.nan,
+            'max_backlog': int(max(backlog)) if backlog else 0,
             'hop_latency_ms': {k: stats(v)['median'] for k, v in hops.items()},
             'latency_first_third_ms': first, 'latency_last_third_ms': last,
             'latency_trend_ms_per_s': slope,
