@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv demo test synth paper sweep bench clean colcon
+.PHONY: venv demo test synth paper sweep bench load clean colcon
 
 venv: $(STAMP)
 
@@ -36,6 +36,12 @@ sweep: $(STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/twoview-servo bench --json $(OUT)/bench.json
+
+# 1920x1080 frames at 60 Hz for 60 s into the node processes: memory growth, latency, survival
+# (exit code 3 = a target missed, the table says which)
+load: $(STAMP)
+	mkdir -p $(OUT)
+	$(VENV)/bin/twoview-servo bench --load --json $(OUT)/load.json
 
 test: $(STAMP)
 	$(PY) -m pytest -q test

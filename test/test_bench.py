@@ -14,6 +14,7 @@ from twoview_servo_ros import cli  # noqa: E402
 from twoview_servo_ros.tools import bench  # noqa: E402
 
 DOMAIN_ID = 187
+LOAD_DOMAIN_ID = 160  # the short load benchmark (`bench --load`)
 STAGES = ('image_conversion', 'detect_describe', 'match', 'F', 'H', 'controller',
           'message_encoding')
 
@@ -26,22 +27,25 @@ def non_negative(x) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x) and x >= 0
 
 
-@pytest.fixture(scope='module')
-def result(tmp_path_factory):
-    out = tmp_path_factory.mktemp('bench') / 'bench.json'
-    argv = ['bench', '--quick', '--frames', '4', '--json', str(out), '--quiet',
-            '--domain-id', str(DOMAIN_ID), '--ros-duration', '1.5', '--rates', '30', '60']
+def run_bench(argv, codes=(0,)) -> None:
     env_before = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     affinity = os.sched_getaffinity(0)
     try:
-        assert cli.main(argv) == 0
+        assert cli.main(argv) in codes
     finally:
         if env_before is None:
             os.environ.pop('ROS_AUTOMATIC_DISCOVERY_RANGE', None)
         else:
             os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env_before
     assert os.sched_getaffinity(0) == affinity  # the bench unpins itself
+
+
+@pytest.fixture(scope='module')
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp('bench') / 'bench.json'
+    run_bench(['bench', '--quick', '--frames', '4', '--json', str(out), '--quiet',
+               '--domain-id', str(DOMAIN_ID), '--ros-duration', '1.5', '--rates', '30', '60'])
     return json.loads(out.read_text())
 
 
@@ -103,3 +107,68 @@ def test_approach_poses_end_near_the_target():
     assert poses[0] == bench.START
     assert math.hypot(poses[-1].x, poses[-1].z) < 0.15
     assert all(abs(p.phi) < math.radians(30.0) for p in poses)
+
+
+# ----------------------------------------------------------------------------------------------
+# The load benchmark (`bench --load`), about 4 s of 1920x1080 frames at 60 Hz: behaviour only
+# (the nodes survive and answer, the figures are there); the targets are for the 60 s run.
+
+LOAD_KEYS = {'mode', 'image', 'encoding', 'rate_hz', 'input_hz', 'duration_s', 'warmup_s',
+             'published', 'answered', 'geometry', 'dropped', 'latency_ms', 'rss_mb',
+             'alive_at_end', 'exit_codes', 'checks', 'pass', 'targets'}
+NODES = {'feature_matcher', 'model_estimator', 'switching_controller'}
+
+
+@pytest.fixture(scope='module')
+def load_result(tmp_path_factory):
+    out = tmp_path_factory.mktemp('load') / 'load.json'
+    # 3 = a target missed (e.g. latency on a loaded machine): still a complete result
+    run_bench(['bench', '--load', '--load-duration', '4', '--frames', '3', '--json', str(out),
+               '--quiet', '--domain-id', str(LOAD_DOMAIN_ID)], codes=(0, 3))
+    return json.loads(out.read_text())
+
+
+def test_load_subcommand_defaults():
+    args = cli.build_parser().parse_args(['bench', '--load'])
+    assert args.load and args.load_duration == 60.0 and args.load_rate == 60.0
+    assert args.load_size == '1920x1080'
+
+
+def test_load_nodes_survive_and_answer(load_result):
+    r = load_result
+    assert LOAD_KEYS <= set(r), LOAD_KEYS - set(r)
+    assert r['mode'] == 'load' and r['image'] == '1920x1080' and r['encoding'] == 'rgb8'
+    assert r['alive_at_end'] == {n: True for n in NODES}
+    assert r['exit_codes'] == {n: 0 for n in NODES}
+    assert r['checks']['no_crash'] is True
+    assert positive(r['input_hz']) and r['published'] > 0
+    assert 0 < r['answered'] <= r['geometry'] <= r['published']
+    assert r['dropped'] == r['published'] - r['geometry']
+    lat = r['latency_ms']
+    assert positive(lat['median']) and lat['median'] <= lat['p99'] <= lat['max']
+    assert set(r['checks']) == {'memory', 'latency', 'no_crash'}
+    assert r['pass'] == all(r['checks'].values())
+
+
+def test_load_memory_is_sampled(load_result):
+    r = load_result
+    assert set(r['rss_mb']) == NODES
+    for name, f in r['rss_mb'].items():
+        assert len(f['samples']) >= 4, name
+        assert all(positive(mb) for _, mb in f['samples']), name
+        for k in ('after_warmup_mb', 'end_mb', 'max_mb'):
+            assert positive(f[k]), (name, k)
+        assert f['max_mb'] >= max(f['after_warmup_mb'], f['end_mb'])
+        assert isinstance(f['growth_pct'], float), name
+
+
+def test_memory_figures_growth_and_leak():
+    flat = [(0.5 * i, 100.0 + (50.0 if i < 4 else 0.0)) for i in range(40)]  # start-up bump
+    f = bench.memory_figures(flat, warmup_s=5.0, window_s=2.0)
+    assert f['after_warmup_mb'] == f['end_mb'] == 100.0 and f['growth_pct'] == 0.0
+    assert f['max_mb'] == 150.0
+    leak = [(0.5 * i, 100.0 + 0.5 * i) for i in range(121)]  # 1 MB/s over 60 s
+    f = bench.memory_figures(leak, warmup_s=10.0, window_s=3.0)  # t in [10, 13), [57, 60]
+    assert f['growth_pct'] == pytest.approx(100.0 * (158.5 - 111.25) / 111.25)
+    assert f['slope_mb_per_min'] == pytest.approx(60.0)
+    assert math.isnan(bench.memory_figures([], 1.0, 1.0)['growth_pct'])
