@@ -86,3 +86,56 @@ def test_recorded_sim_run_replays_exactly(tmp_path):
     assert agree['frames_compared'] >= 40
     assert agree['max_abs_dv'] <= 1e-6 and agree['max_abs_dw'] <= 1e-6
     assert max(abs(r['v']) for r in s['rows']) > 0.0  # the robot was commanded to move
+
+
+FAULT_DOMAIN_ID = 163
+WATCHDOG_S = 0.5   # switching_controller watchdog_timeout_s in config/twoview_servo.yaml
+FRAME_S = 0.1      # p3dx_sim camera period (10 Hz)
+
+
+def assert_converged(summary: dict, position_m: float = 0.05, phi_deg: float = 1.0) -> None:
+    """The run ended at the target. NOT asserted yet by the fault test: the rendered loop
+    does not converge today (README, limitations); call it there once it does."""
+    e = summary['final_error']
+    assert summary['converged'], e
+    assert e['position_m'] <= position_m and e['phi_deg'] <= phi_deg, e
+
+
+def test_matcher_killed_and_restarted_mid_run(tmp_path):
+    """feature_matcher SIGKILLed 8 s into the servo, started again 3 s later (the target
+    re-published): zero commands from the watchdog during the outage, the other nodes live
+    on, the robot drives again afterwards and keeps approaching the target."""
+    s = run_sim(tmp_path, 'fault', FAULT_DOMAIN_ID, '--start', '1', '-3', '0', '--scene',
+                'mixed', '--duration', '25', '--fault-kill-matcher', '8', '3',
+                '--lockstep-timeout', '0.5')
+    f = s['fault']
+    assert f['applied'] == 'restarted', f
+    assert f['matcher_exit_code'] == -9  # SIGKILL, not a clean exit
+    k, r = f['killed_sim_s'], f['restarted_sim_s']
+    assert abs(f['killed_servo_s'] - 8.0) <= 0.3 and abs(r - k - 3.0) <= 0.3, f
+    # no process crashed: the others lived through it, the new matcher too, all exit 0
+    assert all(s['nodes_alive_at_end'].values()), s['nodes_alive_at_end']
+    assert all(c == 0 for c in s['exit_codes'].values()), s['exit_codes']
+    # the watchdog: zero from at most watchdog + one frame after the kill until the restart
+    cmds = np.array(s['commands'])
+    t = cmds[:, 0]
+    stop_by = k + WATCHDOG_S + FRAME_S + 1e-6
+    outage = cmds[(t >= stop_by - 1e-3) & (t <= r + 1e-6)]
+    first_zero = cmds[(t > k - 1e-6) & (cmds[:, 1] == 0.0) & (cmds[:, 2] == 0.0)]
+    assert first_zero.size and first_zero[0, 0] <= stop_by, first_zero[:1]
+    assert len(outage) >= 3, outage
+    assert np.all(outage[:, 1] == 0.0) and np.all(outage[:, 2] == 0.0), outage
+    assert np.all(cmds[(t >= first_zero[0, 0]) & (t <= r + 1e-6), 1:] == 0.0)
+    # driving again after the restart: valid models, non-zero commands, the robot moves
+    assert f['first_valid_after_restart_sim_s'] is not None
+    assert f['first_valid_after_restart_sim_s'] - r <= 5.0
+    after = cmds[t > r]
+    assert np.any(after[:, 1] != 0.0) and np.any(after[:, 2] != 0.0)
+    rows = [row for row in s['rows'] if row['stamp'] > r]
+    assert len(rows) >= 50
+    assert np.mean([row['delta'] >= 0 for row in rows]) >= 0.9
+    moved = np.hypot(rows[-1]['x'] - rows[0]['x'], rows[-1]['z'] - rows[0]['z'])
+    assert moved > 0.05, f'moved {moved:.3f} m after the restart'
+    # still approaching the target (convergence itself: assert_converged, not yet)
+    closest = min(np.hypot(row['x'], row['z']) for row in rows)
+    assert closest < f['distance_at_kill_m'], (closest, f['distance_at_kill_m'])

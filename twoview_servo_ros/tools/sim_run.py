@@ -13,7 +13,18 @@ Starts ``p3dx_sim`` (lockstep), ``feature_matcher``, ``model_estimator`` and
    per wall second, and ``latency_ms`` {median, p99}: wall time from the frame's /clock tick,
    sent just before the frame is rendered, to the arrival of the cmd_vel answering it) and the
    plot. The run ends at the first frame that is converged or past ``--duration``; the final
-   pose is the ground truth of that frame.
+   pose is the ground truth of that frame. ``commands`` lists every cmd_vel of the run as
+   ``[sim time of the frame in flight, v, w]`` (the watchdog's zeros included), and
+   ``nodes_alive_at_end`` / ``exit_codes`` whether each node survived.
+
+Fault injection, ``--fault-kill-matcher AT DOWN``: at servo time AT (simulated seconds after
+the start, as ``--duration``) ``feature_matcher`` is SIGKILLed, and DOWN simulated seconds
+later started again with the same command line; the taught target frame (kept when it was
+captured) is then published on the latched ``target/image``, so the new matcher has the same
+target. (``capture_target`` again would teach the CURRENT view, not the goal.) Meanwhile the
+simulator steps on its lockstep timeout and the controller's watchdog commands zero after
+``watchdog_timeout_s``; a short ``--lockstep-timeout`` keeps the outage short in wall time.
+The summary's ``fault`` records the times, the matcher's exit code and the pose at the kill.
 
 The children are always stopped (SIGINT, then SIGKILL) on the way out.
 """
@@ -73,6 +84,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--log-dir', default=None, help="keep the nodes' logs here")
     p.add_argument('--record', metavar='DIR', default=None,
                    help='record the run to this rosbag2 directory (bag_record, MCAP)')
+    p.add_argument('--fault-kill-matcher', nargs=2, type=float, metavar=('AT', 'DOWN'),
+                   default=None, help='SIGKILL feature_matcher at servo time AT (simulated '
+                   's) and start it again DOWN simulated s later, with the same target')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
 
 
@@ -156,7 +170,7 @@ def stop_children(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> d
 class Evaluator:
     """Records servo/state, cmd_vel, odom and /clock in a private rclpy context."""
 
-    def __init__(self) -> None:
+    def __init__(self, keep_images: bool = False) -> None:
         import rclpy
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
@@ -164,8 +178,11 @@ class Evaluator:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile
         from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Image
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
+
+        from ..nodes.common import latest_only_qos, transient_local_qos
 
         self.rclpy = rclpy
         self.ctx = Context()
@@ -180,7 +197,16 @@ class Evaluator:
         self.clock_wall: dict[int, float] = {}
         self.last_clock_ns = -1
         self.latencies_ms: list[float] = []
+        self.commands: list[tuple[int, float, float]] = []  # (/clock ns, v, w) while recording
         self.recording = False
+        # the recent camera frames, to keep the one taught as the target (fault injection)
+        self.images: dict[int, Any] = {}
+        self.image_sub = (self.node.create_subscription(Image, 'camera/image_raw',
+                                                        self._on_image, latest_only_qos())
+                          if keep_images else None)
+        self.target_pub = (self.node.create_publisher(Image, 'target/image',
+                                                      transient_local_qos())
+                           if keep_images else None)
         n = self.node
         n.create_subscription(Float64MultiArray, 'servo/state', self._on_state, 100)
         # the model health per frame, for the plot (the controller's input, not ground truth)
@@ -221,9 +247,31 @@ class Evaluator:
         self.last_clock_ns = ns
 
     def _on_cmd(self, msg: Any) -> None:
+        if self.recording:
+            self.commands.append((self.last_clock_ns, float(msg.linear.x),
+                                  float(msg.angular.z)))
         if self.recording and self.last_clock_ns in self.clock_wall:
             t_frame = self.clock_wall[self.last_clock_ns]
             self.latencies_ms.append(1e3 * (time.monotonic() - t_frame))
+
+    def _on_image(self, msg: Any) -> None:
+        st = msg.header.stamp
+        self.images[st.sec * 1_000_000_000 + st.nanosec] = msg
+        while len(self.images) > 20:
+            del self.images[min(self.images)]
+
+    def keep_target(self, stamp_s: float) -> Any:
+        """The kept frame with ``stamp_s`` (the taught target); stop keeping frames."""
+        ns = int(round(stamp_s * 1e9))
+        best = min(self.images, key=lambda k: abs(k - ns), default=None)
+        if self.image_sub is not None:
+            self.node.destroy_subscription(self.image_sub)
+            self.image_sub = None
+        if best is None or abs(best - ns) > 1000:
+            raise RuntimeError(f'the target frame (stamp {stamp_s:.9f}) was not received')
+        target = self.images[best]
+        self.images.clear()
+        return target
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -330,6 +378,64 @@ def switch_times(rows: list[dict]) -> list[float]:
     return out
 
 
+class MatcherFault:
+    """``--fault-kill-matcher AT DOWN``: SIGKILL ``feature_matcher`` at servo time AT, start
+    it again (same command line) DOWN simulated seconds later and re-publish the target."""
+
+    def __init__(self, at_s: float, down_s: float, cmd: list[str], env: dict[str, str],
+                 log_dir: Path, files: list, ev: Evaluator, target_msg: Any, log) -> None:
+        if not (at_s >= 0.0 and down_s >= 0.0):
+            raise ValueError(f'--fault-kill-matcher needs AT, DOWN >= 0, got {at_s}, {down_s}')
+        self.at_s, self.down_s = at_s, down_s
+        self.cmd, self.env, self.log_dir, self.files = cmd, env, log_dir, files
+        self.ev, self.target_msg, self.log = ev, target_msg, log
+        self.state = 'armed'  # -> 'down' -> 'restarted'
+        self.t0: Optional[float] = None  # sim time of servo time 0
+        self.record: dict[str, Any] = {'kill_at_servo_s': at_s, 'down_s': down_s}
+
+    @property
+    def down(self) -> bool:
+        return self.state == 'down'
+
+    def poll(self, procs: dict[str, subprocess.Popen]) -> None:
+        ev = self.ev
+        if self.t0 is None:
+            self.t0 = next((st['stamp'] - st['t_servo'] for st in ev.states
+                            if st['delta'] >= 0), None)
+            if self.t0 is None:
+                return
+        now = ev.last_clock_ns * 1e-9
+        if self.state == 'armed' and now - self.t0 >= self.at_s:
+            p = procs['matcher_node']
+            p.kill()
+            code = p.wait()
+            self.state = 'down'
+            self.record.update(killed_sim_s=now, killed_servo_s=now - self.t0,
+                               matcher_exit_code=code, servo_t0_sim_s=self.t0)
+            if ev.last_odom is not None:
+                pose = ev.last_odom[1]
+                self.record['pose_at_kill'] = [pose.x, pose.z, pose.phi]
+                self.record['distance_at_kill_m'] = math.hypot(pose.x, pose.z)
+            self.log(f'fault: feature_matcher killed (exit {code}) at sim time {now:.2f} s')
+        elif self.state == 'down' and now >= self.record['killed_sim_s'] + self.down_s:
+            f = open(self.log_dir / 'matcher_node.restart.log', 'w')
+            self.files.append(f)
+            procs['matcher_node'] = subprocess.Popen(self.cmd, stdout=f,
+                                                     stderr=subprocess.STDOUT, env=self.env)
+            ev.target_pub.publish(self.target_msg)  # latched: the new matcher gets it
+            self.state = 'restarted'
+            self.record.update(restarted_sim_s=now, restarted_servo_s=now - self.t0)
+            self.log(f'fault: feature_matcher restarted at sim time {now:.2f} s')
+
+    def summary(self, states: list[dict]) -> dict[str, Any]:
+        out = dict(self.record, applied=self.state)
+        if self.state == 'restarted':
+            t_r = self.record['restarted_sim_s']
+            out['first_valid_after_restart_sim_s'] = next(
+                (st['stamp'] for st in states if st['stamp'] > t_r and st['delta'] >= 0), None)
+        return out
+
+
 def run(args: argparse.Namespace) -> int:
     log = (lambda s: None) if args.quiet else (lambda s: print(f'[sim] {s}', flush=True))
     params_file = str(Path(args.params) if args.params else default_params_path())
@@ -342,6 +448,8 @@ def run(args: argparse.Namespace) -> int:
     files = []
     ev: Optional[Evaluator] = None
     rec: Optional[subprocess.Popen] = None
+    fault: Optional[MatcherFault] = None
+    summary: Optional[dict] = None
     status = 1
     try:
         env = _child_env()
@@ -350,18 +458,25 @@ def run(args: argparse.Namespace) -> int:
             f = open(log_dir / 'bag_record.log', 'w')
             files.append(f)
             rec = replay.start_recorder(args.record, None, env, use_sim_time=True, stdout=f)
-        for name, cmd in node_commands(args, params_file).items():
+        cmds = node_commands(args, params_file)
+        for name, cmd in cmds.items():
             f = open(log_dir / f'{name}.log', 'w')
             files.append(f)
             procs[name] = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
-        ev = Evaluator()
+        ev = Evaluator(keep_images=args.fault_kill_matcher is not None)
         t_reset, t_target_image = teach_and_place(ev, args.setup_timeout, log)
+        if args.fault_kill_matcher is not None:
+            fault = MatcherFault(*args.fault_kill_matcher, cmds['matcher_node'], env, log_dir,
+                                 files, ev, ev.keep_target(t_target_image), log)
         wall0 = time.monotonic()
         converged = False
         next_log = 0.0
         while True:
             ev.spin(0.05)
-            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if fault is not None:
+                fault.poll(procs)
+            dead = [n for n, p in procs.items() if p.poll() is not None
+                    and not (fault is not None and fault.down and n == 'matcher_node')]
             if dead:
                 raise RuntimeError(f'node processes exited: {dead} (logs in {log_dir})')
             done = next((i for i, st in enumerate(ev.states)
@@ -382,6 +497,7 @@ def run(args: argparse.Namespace) -> int:
         wall = time.monotonic() - wall0
         ev.recording = False
         states = list(ev.states)
+        alive = {n: p.poll() is None for n, p in procs.items()}
         ev.call('stop', 10.0)
         rows = build_rows(states, ev.odom, ev.health)
         if not rows:
@@ -401,10 +517,12 @@ def run(args: argparse.Namespace) -> int:
         summary = result.summary
         summary['trajectory'] = [[r['t'], r['x'], r['z'], r['phi']] for r in rows]
         summary['rows'] = rows
-        if args.json:
-            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-            with open(args.json, 'w') as f:
-                json.dump(summary, f, indent=1, allow_nan=True)
+        t_end = states[-1]['stamp']
+        summary['commands'] = [[ns * 1e-9, v, w] for ns, v, w in ev.commands
+                               if ns * 1e-9 <= t_end + 1e-9]
+        summary['nodes_alive_at_end'] = {NODE_NAMES[n]: a for n, a in alive.items()}
+        if fault is not None:
+            summary['fault'] = fault.summary(states)
         if args.plot:
             from .plots import plot_run
             plot_run(rows, args.plot, title=f'{args.controller} from {tuple(args.start)} '
@@ -428,6 +546,11 @@ def run(args: argparse.Namespace) -> int:
         bad = {n: c for n, c in codes.items() if c != 0}
         if bad:
             print(f'[sim] node exit codes {bad} (logs in {log_dir})', file=sys.stderr)
+    if summary is not None and args.json:  # after the children stopped: their exit codes
+        summary['exit_codes'] = {NODE_NAMES[n]: c for n, c in codes.items()}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        with open(args.json, 'w') as f:
+            json.dump(summary, f, indent=1, allow_nan=True)
     return status
 
 
