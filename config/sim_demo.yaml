@@ -13,16 +13,28 @@
       k_33: 0.2             # 1/s, gain on h33
       rho: 3.0              # m, about the distance of the demo start (1, -3)
       d_over_nz: -5.0       # m, the plane H locks on in the mixed scene from the demo start
+      rho_mode: constant    # constant (Table 1) | homography (the distance from H, >= rho_min)
+      rho_min: 0.3          # m
       epipolar_increment: 0.1
       h13_goal: psi         # 'paper' (-2/3 h13(0)) or 'psi' (h13 = gain alpha psi at T1)
       h13_psi_gain: 2.0
       h13_taper: false      # fade eq. 10 out over the last horizon_min_s before T2
-      output_filter: 1.0    # low-pass of the measured outputs (1: none)
+      output_filter: 1.0    # alpha-beta tracking of the measured outputs (1: none)
+      homography_law: pose  # pose (posture law on the pose from H) | paper (Table 1, eq. 10-12)
+      pose_gamma: 0.15      # 1/s, v = gamma e cos(a) (Aicardi et al. 1995)
+      pose_k: 0.6           # 1/s, w = k a + gamma cos(a) sin(a) / a (a + h theta)
+      pose_h: 1.5
+      pose_e0_m: 0.07       # m, the goal's bearing fades out within about this distance
+      pose_blend_s: 2.0     # s, fade-out of the continuity offset of the pose law
+      pose_filter_xz: 0.1   # pose observer: correction gain of x, z (prediction: the command)
+      pose_filter_phi: 0.3  # pose observer: correction gain of phi
       pre_phase: true
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late
       e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular (-> homography)
-      converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554)
+      converge_pose_m: 0.01  # m, pose law: converged within this distance (observed pose)
+      converge_phi_deg: 0.25 # deg, pose law: and this heading
+      converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554), paper law
       converge_h33: 0.002
       converge_hold_s: 2.0
     policy:
@@ -35,7 +47,7 @@
     estimator:
       f_method: planar      # planar | magsac | ransac | lmeds | usac_default | usac_accurate
       f_threshold_px: 1.5
-      h_method: magsac
+      h_method: planar
       h_threshold_px: 2.5
       min_matches: 12
       min_inliers: 10

@@ -150,12 +150,47 @@ def _run(start, **kw):
     return run_synthetic(SynthConfig(start=P(*start), **kw)).summary
 
 
-@pytest.mark.parametrize('start', [(-2, -10, -20), (-8, -20, -10), (1, -3, 0)])
+STARTS = [(-2, -10, -20), (-8, -20, -10), (5, -15, 5), (1, -3, 0)]
+
+
+@pytest.mark.parametrize('start', STARTS)
 def test_switching_mixed_noise_free(start):
     s = _run(start, scene='mixed')
     e = s['final_error']
     assert s['converged']
     assert e['position_m'] <= 0.01 and e['phi_deg'] <= 0.2, e
+
+
+@pytest.mark.parametrize('start', STARTS)
+@pytest.mark.parametrize('seed', [0, 1])
+def test_switching_mixed_with_pixel_noise(start, seed):
+    """sigma = 1 px on both images (the target's noise is frozen in, as with a real target
+    image): within 5 cm and 1 deg of the goal from every paper start."""
+    s = _run(start, scene='mixed', noise_px=1.0, seed=seed)
+    e = s['final_error']
+    assert e['position_m'] <= 0.05 and e['phi_deg'] <= 1.0, e
+
+
+@pytest.mark.parametrize('scene', ['general', 'planar'])
+def test_other_scenes_with_pixel_noise(scene):
+    s = _run((-2, -10, -20), scene=scene, noise_px=1.0, seed=0)
+    e = s['final_error']
+    assert e['position_m'] <= 0.05 and e['phi_deg'] <= 1.0, e
+
+
+def test_focal_length_too_long_still_converges():
+    """The true focal length 25 % longer than assumed (Fig. 10a)."""
+    s = _run((-2, -10, -20), scene='mixed', focal_scale=1.25)
+    e = s['final_error']
+    assert s['converged'] and e['position_m'] <= 0.05 and e['phi_deg'] <= 1.0, e
+
+
+def test_paper_homography_law_still_available():
+    """homography_law: paper keeps Table 1's law with eq. 10-12 (noise-free it converges)."""
+    s = _run((-2, -10, -20), scene='mixed',
+             controller=ControllerConfig(homography_law='paper'))
+    e = s['final_error']
+    assert s['converged'] and e['position_m'] <= 0.01 and e['phi_deg'] <= 0.2, e
 
 
 def test_planar_scene_is_homography_throughout():
@@ -197,7 +232,7 @@ def test_rho_changes_the_pace(rho):
     servo still converges by its own image-based verdict, to within 10 cm."""
     s = _run((-2, -10, -20), scene='mixed', duration=200.0,
              controller=ControllerConfig(rho=rho))
-    assert s['converged'] and s['final_error']['position_m'] <= 0.1
+    assert s['converged'] and s['final_error']['position_m'] <= 0.01
 
 
 def test_same_seed_same_run():
@@ -210,3 +245,50 @@ def test_degenerate_scene_stops_the_robot():
     pts = np.column_stack([np.linspace(-3, 3, 30), np.zeros(30), np.full(30, 8.0)])
     s = run_synthetic(SynthConfig(start=P(1, -3, 0), duration=5.0), points=pts).summary
     assert s['path_length_m'] == 0.0 and not s['converged']
+
+
+# ------------------------------------------------------------------ the posture law on H
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-3, 3), st.floats(-20, -0.2), st.floats(-40, 40), st.floats(3, 20))
+def test_pose_from_homography_inverts_eq9(x, z, deg, d_pi):
+    from twoview_servo_ros.core.models import pose_from_homography
+    H = homography(P(x, z, deg), np.array([0.0, 0.0, -1.0]), d_pi, A)
+    xe, ze, phie = pose_from_homography(H, A, -d_pi)
+    assert xe == pytest.approx(x, abs=1e-6) and ze == pytest.approx(z, abs=1e-6)
+    assert phie == pytest.approx(math.radians(deg), abs=1e-9)
+
+
+def _pose_measurement(x, z, deg, d_pi=8.0):
+    H = homography(P(x, z, deg), np.array([0.0, 0.0, -1.0]), d_pi, A)
+    return Measurement(0.0, h13=H[0, 2], h33=H[2, 2], H=H, h_valid=True)
+
+
+def test_posture_law_heads_for_the_goal_and_reverses_past_it():
+    from twoview_servo_ros.core.controllers import PoseHomographyController
+    c = PoseHomographyController(ControllerConfig(), A)
+    v, w, info = c.polar(_pose_measurement(0.0, -2.0, 0.0))
+    assert v > 0 and abs(w) < 1e-9 and not info['reverse']      # straight ahead
+    v, w, info = c.polar(_pose_measurement(0.0, 0.5, 0.0))
+    assert v < 0 and info['reverse']                              # past it: back up
+    c = PoseHomographyController(ControllerConfig(), A)
+    v, w, _ = c.polar(_pose_measurement(1.0, -3.0, 0.0))          # goal ahead, to the left
+    assert v > 0 and w > 0  # phi > 0 heads towards -x (eq. 2: dx/dt = -v sin phi)
+
+
+def test_posture_law_stabilises_the_unicycle_from_poses_around_the_goal():
+    """Exact pose measurements, eq. 2 integrated: the law alone brings the robot home."""
+    from twoview_servo_ros.core.controllers import PoseHomographyController
+    from twoview_servo_ros.core.frames import unicycle_step
+    # (tolerances: within pose_e0_m of the goal the bearing fades out, so a start past the
+    # goal and off its axis keeps a lateral residual of a few cm and a heading of 1-2 deg)
+    for start, tol, tol_deg in [((0.5, -2.0, 10.0), 0.02, 0.5), ((-0.3, -1.0, -15.0), 0.02, 0.5),
+                                ((0.0, -3.0, 20.0), 0.02, 0.5), ((0.2, 0.4, 5.0), 0.05, 2.0)]:
+        c = PoseHomographyController(ControllerConfig(), A)
+        pose, last = P(*start), (0.0, 0.0)
+        for k in range(1200):
+            m = _pose_measurement(*pose[:2], math.degrees(pose.phi))
+            c.observe(k * 0.1, m, *last)
+            v, w = saturate(*c.compute(k * 0.1, m), *last, 0.1, VelocityLimits())
+            last = (v, w)
+            pose = unicycle_step(pose, v, w, 0.1)
+        assert math.hypot(pose.x, pose.z) < tol and abs(math.degrees(pose.phi)) < tol_deg, pose

@@ -9,7 +9,7 @@ from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.estimation import (EstimatorConfig, TwoViewEstimator, estimate,
                                                fit_planar_fundamental)
 from twoview_servo_ros.core.frames import Pose2D
-from twoview_servo_ros.core.models import epipoles
+from twoview_servo_ros.core.models import epipoles, homography
 from twoview_servo_ros.core.synthetic import make_scene
 
 CAM = PinholeCamera.from_fov(60.0)
@@ -120,3 +120,39 @@ def test_estimate_never_raises(n, seed, dup, method, scale):
     g = estimate(cur, tgt, CAM, EstimatorConfig(f_method=method, h_method='magsac'))
     assert g.n_matches <= n
     assert not g.f_valid or np.isfinite([g.e_cx, g.e_tx]).all()
+
+
+# ------------------------------------------------------------------ planar-motion homography
+def test_planar_homography_is_exact_without_noise_and_has_its_structure():
+    from twoview_servo_ros.core.estimation import fit_planar_homography
+    from twoview_servo_ros.core.synthetic import PLANE_Z, make_scene
+    pts = make_scene('mixed', 0)
+    for pose in [Pose2D(-2, -10, math.radians(-20)), Pose2D(0.3, -1.0, math.radians(3))]:
+        tp, tv = CAM.project(pts, Pose2D(0, 0, 0))
+        cp, cv = CAM.project(pts, pose)
+        b = tv & cv
+        g = estimate(cp[b], tp[b], CAM, EstimatorConfig(h_method='planar'))
+        Ht = homography(pose, np.array([0.0, 0.0, -1.0]), PLANE_Z, CAM.alpha_x)
+        assert g.h_valid
+        np.testing.assert_allclose(g.H, Ht / Ht[1, 1], rtol=1e-6, atol=1e-9)
+    H, mask = fit_planar_homography(np.zeros((1, 2)), np.zeros((1, 2)), 2.5, 100, 0.99,
+                                    np.random.default_rng(0))
+    assert H is None and not mask.any()
+
+
+def test_planar_homography_is_less_noisy_than_the_general_one():
+    """sigma = 1 px, 20 frames from 10 m: the 4-unknown fit against MAGSAC's 8-unknown fit."""
+    from twoview_servo_ros.core.synthetic import PLANE_Z, make_scene
+    pts = make_scene('mixed', 0)
+    rng = np.random.default_rng(3)
+    pose = Pose2D(-2, -10, math.radians(-20))
+    Ht = homography(pose, np.array([0.0, 0.0, -1.0]), PLANE_Z, CAM.alpha_x)
+    err = {'planar': [], 'magsac': []}
+    for _ in range(20):
+        tp, tv = CAM.project(pts, Pose2D(0, 0, 0), noise_px=1.0, rng=rng)
+        cp, cv = CAM.project(pts, pose, noise_px=1.0, rng=rng)
+        b = tv & cv
+        for meth in err:
+            g = estimate(cp[b], tp[b], CAM, EstimatorConfig(h_method=meth))
+            err[meth].append(abs(g.H[2, 2] - Ht[2, 2] / Ht[1, 1]))
+    assert np.sqrt(np.mean(np.square(err['planar']))) < np.sqrt(np.mean(np.square(err['magsac'])))

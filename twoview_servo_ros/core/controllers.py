@@ -20,6 +20,7 @@ from typing import Optional
 import numpy as np
 
 from .geometry_types import TwoViewGeometry
+from .models import pose_from_homography
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
@@ -33,6 +34,10 @@ class ControllerConfig:
 
     ``rho`` is the magnitude of the constant that replaces the unknown distance of Table 1;
     it carries the sign of z, negative while the target is ahead, so ``-rho`` is used.
+    ``rho_mode='homography'`` replaces it, while H is valid, by the distance measured from H
+    (eq. 9 with ``n_x = 0``, scaled by ``d_over_nz``), at least ``rho_min``: a constant rho
+    far larger than the real distance multiplies the loop gain, and with it the epipole noise,
+    by rho / |z| near the target, where the robot then rushes past the goal.
     ``d_over_nz`` is the constant gain ``d_pi / n_z``: negative for a plane in front of the
     target camera that faces it.
     """
@@ -44,6 +49,8 @@ class ControllerConfig:
     k_13: float = 0.2
     k_33: float = 0.2
     rho: float = 10.0
+    rho_mode: str = 'constant'
+    rho_min: float = 0.3
     d_over_nz: float = -8.0
     epipolar_increment: float = 0.1
     h13_T1_ratio: float = -2.0 / 3.0
@@ -57,6 +64,16 @@ class ControllerConfig:
     horizon_min_s: float = 20.0
     e_singular_px: float = 10.0
     output_filter: float = 1.0
+    homography_law: str = 'pose'
+    pose_gamma: float = 0.15
+    pose_k: float = 0.6
+    pose_h: float = 1.5
+    pose_e0_m: float = 0.07
+    pose_blend_s: float = 2.0
+    pose_filter_xz: float = 0.1
+    pose_filter_phi: float = 0.3
+    converge_pose_m: float = 0.01
+    converge_phi_deg: float = 0.25
     converge_h13_px: float = 2.0
     converge_h33: float = 0.002
     converge_hold_s: float = 2.0
@@ -70,7 +87,9 @@ class ControllerConfig:
 def validate_controller_config(c: ControllerConfig) -> list[str]:
     """Cross-field checks; returns the reasons a configuration is rejected (empty if fine)."""
     errs = []
-    for name in ('T2', 'k_c', 'k_t', 'k_13', 'k_33', 'rho', 'blend_s', 'horizon_min_s',
+    for name in ('T2', 'k_c', 'k_t', 'k_13', 'k_33', 'rho', 'rho_min', 'blend_s',
+                 'pose_gamma', 'pose_k', 'pose_h', 'pose_e0_m', 'pose_blend_s',
+                 'converge_pose_m', 'converge_phi_deg', 'horizon_min_s',
                  'converge_h13_px', 'converge_h33'):
         v = getattr(c, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -84,6 +103,10 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
     if not (math.isfinite(c.d_over_nz) and c.d_over_nz < 0):
         errs.append(f'd_over_nz must be negative (plane in front of the target), '
                     f'got {c.d_over_nz!r}')
+    if c.homography_law not in ('paper', 'pose'):
+        errs.append(f"homography_law must be 'paper' or 'pose', got {c.homography_law!r}")
+    if c.rho_mode not in ('constant', 'homography'):
+        errs.append(f"rho_mode must be 'constant' or 'homography', got {c.rho_mode!r}")
     if c.h13_goal not in ('paper', 'psi'):
         errs.append(f"h13_goal must be 'paper' or 'psi', got {c.h13_goal!r}")
     if not (math.isfinite(c.h13_psi_gain) and c.h13_psi_gain > 1.0):
@@ -91,6 +114,9 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
                     f'got {c.h13_psi_gain!r}')
     if not (0.0 < c.output_filter <= 1.0):
         errs.append(f'output_filter must be in (0, 1], got {c.output_filter!r}')
+    for name in ('pose_filter_xz', 'pose_filter_phi'):
+        if not (0.0 < getattr(c, name) <= 1.0):
+            errs.append(f'{name} must be in (0, 1], got {getattr(c, name)!r}')
     if not (0.0 < c.psi_filter <= 1.0):
         errs.append(f'psi_filter must be in (0, 1], got {c.psi_filter!r}')
     return errs
@@ -284,3 +310,134 @@ class HomographyController(_Tracker):
     def compute(self, t: float, m: Measurement) -> tuple[float, float]:
         v, w = self.Linv(m) @ self.nu(t, m)
         return float(v), float(w)
+
+
+class PoseHomographyController(HomographyController):
+    """The homography law as a posture stabiliser on the pose that H measures.
+
+    Under ``n_x = 0`` (eq. 9) H gives the whole planar pose, ``(x, z) n_z / d_pi`` and
+    ``phi`` (:func:`core.models.pose_from_homography`), scaled to metres by the configured
+    ``d_over_nz``. In the target frame the distance ``e``, the bearing ``theta`` of the goal
+    seen from the robot and ``a = theta - phi`` obey ``de/dt = -v cos a``,
+    ``da/dt = -w + v sin a / e``, ``dtheta/dt = v sin a / e``; the law of Aicardi et al.
+    (1995),
+
+        v = gamma e cos a,   w = k a + gamma (cos a sin a / a) (a + h theta),
+
+    drives all three to zero (V = e^2/2 + (a^2 + h theta^2)/2 decreases), backing up when the
+    goal is behind. Unlike Table 1's law it needs no time-indexed h13 goal from psi(t), which
+    is noise near the target (psi = -atan(x / z) with x, z -> 0); h13 -> 0, h33 -> 1 alone
+    leaves a one-parameter family of poses. An error in ``d_over_nz`` only rescales e, so it
+    changes the speed, not the goal. Continuity at a switch: an offset on (v, w) fades out
+    over ``blend_s`` like the offsets of the trackers.
+    """
+
+    def __init__(self, config: ControllerConfig, alpha_x: float):
+        super().__init__(config, alpha_x)
+        self.u_offset = np.zeros(2)
+        self.last_pose = (math.nan, math.nan, math.nan)
+        self._obs: Optional[tuple[float, float, float]] = None
+        self._obs_t: Optional[float] = None
+        self._reverse = False
+        self.blend_s = config.pose_blend_s
+
+    def observe(self, t: float, m: Measurement, v: float, w: float) -> None:
+        """Pose observer: predict with the command in force (eq. 2), correct with H's pose.
+
+        The command is what the controller itself applied, not a measurement of motion, so
+        no ground truth enters; the correction gains (``pose_filter_xz``, ``pose_filter_phi``)
+        average the per-frame noise of the pose from H (a few cm laterally at sigma = 1 px)
+        without lagging behind the motion. Without a valid H it only predicts.
+        """
+        c = self.cfg
+        if self._obs_t is not None and self._obs is not None and 0.0 < t - self._obs_t <= 1.0:
+            dt = t - self._obs_t
+            x, z, phi = self._obs
+            self._obs = (x - math.sin(phi) * v * dt, z + math.cos(phi) * v * dt, phi + w * dt)
+        self._obs_t = t
+        if not m.h_valid:
+            return
+        meas = pose_from_homography(m.H, self.alpha, c.d_over_nz)
+        if not all(math.isfinite(q) for q in meas):
+            return
+        if self._obs is None:
+            self._obs = meas
+            return
+        x, z, phi = self._obs
+        dphi = math.atan2(math.sin(meas[2] - phi), math.cos(meas[2] - phi))
+        kx, kp = c.pose_filter_xz, c.pose_filter_phi
+        self._obs = (x + kx * (meas[0] - x), z + kx * (meas[1] - z), phi + kp * dphi)
+
+    def pose(self, m: Measurement) -> tuple[float, float, float]:
+        if self._obs is not None:
+            return self._obs
+        return pose_from_homography(m.H, self.alpha, self.cfg.d_over_nz)
+
+    def polar(self, m: Measurement) -> tuple[float, float, dict]:
+        """(v, w) of the posture law at the observed pose, forward or reversing.
+
+        With the goal behind the robot (past it, or backed away from), the law runs on the
+        reversed robot: heading phi + pi, goal heading pi, i.e. the pose (-x, -z, phi) in the
+        goal frame turned by pi, with v reversed; a hysteresis on the goal's side keeps the
+        direction from chattering.
+        """
+        x, z, phi = self.pose(m)
+        self.last_pose = (x, z, phi)
+        along = -(x * -math.sin(phi) + z * math.cos(phi))  # goal's distance along the heading
+        e = math.hypot(x, z)
+        lim = 0.2 * e
+        if self._reverse and along > lim:
+            self._reverse = False
+        elif not self._reverse and along < -lim:
+            self._reverse = True
+        if self._reverse:
+            v, w, info = self._aicardi(-x, -z, phi)
+            return -v, w, {**info, 'reverse': True}
+        v, w, info = self._aicardi(x, z, phi)
+        return v, w, {**info, 'reverse': False}
+
+    def _aicardi(self, x: float, z: float, phi: float) -> tuple[float, float, dict]:
+        c = self.cfg
+        e = math.hypot(x, z)
+        # unicycle frame: X = z (forward), Y = -x (left), heading phi; goal at the origin
+        theta = math.atan2(x, -z) if e > 0 else 0.0  # bearing of the goal from the robot
+        a = math.atan2(math.sin(theta - phi), math.cos(theta - phi))
+        # v = gamma e cos(a) is the goal's distance along the heading: well conditioned at
+        # any e. The bearing is not: within a few pose_e0_m of the goal it is mostly noise,
+        # so the steering fades it out (theta -> s theta) and holds the heading instead.
+        # (Within the hysteresis band of the direction the goal can be up to ~100 deg off the
+        # heading; the faded bearing is taken on the line through the goal, in (-pi/2, pi/2],
+        # so that a direction flip near the goal does not swing the steering by pi s.)
+        sw = (e * e / (e * e + c.pose_e0_m ** 2)) ** 2
+        th_line = theta - math.pi if theta > math.pi / 2 else (
+            theta + math.pi if theta <= -math.pi / 2 else theta)
+        th_s = sw * th_line
+        a_s = math.atan2(math.sin(th_s - phi), math.cos(th_s - phi))
+        sinc = math.sin(a_s) / a_s if abs(a_s) > 1e-9 else 1.0
+        v = c.pose_gamma * e * math.cos(a)
+        w = c.pose_k * a_s + c.pose_gamma * math.cos(a_s) * sinc * (a_s + c.pose_h * th_s)
+        return v, w, {'e': e, 'a': a, 'theta': theta}
+
+    def align(self, t: float, m: Measurement, v: float, w: float) -> None:
+        pv, pw, _ = self.polar(m)
+        off = np.array([v - pv, w - pw])
+        if np.isfinite(off).all():
+            self.u_offset = off
+        self.t_active = None
+        if self.traj is not None:
+            super().align(t, m, v, w)  # the h13/h33 goals of servo/state stay continuous
+
+    def compute(self, t: float, m: Measurement) -> tuple[float, float]:
+        pv, pw, _ = self.polar(m)
+        b, _ = self._blend(t)
+        if self.traj is not None:
+            self.nu(t, m)  # the Table 1 outputs and goals, reported on servo/state
+        return float(pv + b * self.u_offset[0]), float(pw + b * self.u_offset[1])
+
+    def at_goal(self) -> bool:
+        """The observed pose (from the images) within the convergence tolerances."""
+        if self._obs is None:
+            return False
+        x, z, phi = self._obs
+        return bool(math.hypot(x, z) < self.cfg.converge_pose_m
+                    and abs(math.degrees(phi)) < self.cfg.converge_phi_deg)

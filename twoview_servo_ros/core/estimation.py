@@ -25,7 +25,7 @@ OPENCV_METHODS = {
     'usac_prosac': cv2.USAC_PROSAC,
 }
 F_METHODS = ('planar',) + tuple(OPENCV_METHODS)
-H_METHODS = tuple(OPENCV_METHODS)
+H_METHODS = ('planar',) + tuple(OPENCV_METHODS)
 
 
 class DegenerateInputError(ValueError):
@@ -38,12 +38,17 @@ class EstimatorConfig:
 
     ``f_method='planar'`` fits the planar-motion fundamental matrix (camera y axis along the
     rotation axis, no vertical translation: F = [[0, a, 0], [b, 0, c], [0, d, 0]]) with a
-    3-point RANSAC; the OpenCV methods fit a general F.
+    3-point RANSAC; the OpenCV methods fit a general F. ``h_method='planar'`` fits the
+    planar-motion homography of a vertical plane (H = [[h11, 0, h13], [0, 1, 0], [h31, 0, h33]],
+    eq. 9 with a level camera) with a 2-point RANSAC: 4 unknowns instead of 8, so under the
+    same pixel noise h13 and h33 are several times less noisy. Both planar models need the
+    camera's y axis along the rotation axis (camera level, pitch 0); for a tilted camera pick
+    one of the OpenCV methods.
     """
 
     f_method: str = 'planar'
     f_threshold_px: float = 1.5
-    h_method: str = 'magsac'
+    h_method: str = 'planar'
     h_threshold_px: float = 2.5
     confidence: float = 0.999
     max_iters: int = 1000
@@ -195,6 +200,111 @@ def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
     return F / np.linalg.norm(F), mask
 
 
+def _planar_h_system(cur: np.ndarray, tgt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (2N, 4) and right side (2N,) of the planar-motion homography, unknowns
+    (h11, h13, h31, h33), with h22 = 1: for p_c ~ H p_t,
+    ``u_c (h31 u_t + h33) - h11 u_t - h13 = 0`` and ``v_c (h31 u_t + h33) = v_t``."""
+    ut, vt_ = tgt[:, 0], tgt[:, 1]
+    uc, vc = cur[:, 0], cur[:, 1]
+    z = np.zeros(len(cur))
+    one = np.ones(len(cur))
+    A = np.concatenate([np.column_stack([-ut, -one, uc * ut, uc]),
+                        np.column_stack([z, z, vc * ut, vc])])
+    b = np.concatenate([z, vt_])
+    return A, b
+
+
+def _planar_H(x: np.ndarray) -> np.ndarray:
+    h11, h13, h31, h33 = x
+    return np.array([[h11, 0.0, h13], [0.0, 1.0, 0.0], [h31, 0.0, h33]])
+
+
+def fit_planar_homography(cur: np.ndarray, tgt: np.ndarray, threshold: float,
+                          max_iters: int, confidence: float, rng: np.random.Generator
+                          ) -> tuple[np.ndarray | None, np.ndarray]:
+    """2-point RANSAC for the planar-motion H (p_c ~ H p_t), then a refit on the inliers
+    that minimises the transfer error (reweighted least squares).
+
+    Returns ``(H, inlier_mask)`` with h22 = 1; H is None when no hypothesis has support.
+    """
+    n = len(cur)
+    if n < 2:
+        return None, np.zeros(n, bool)
+    s = max(float(np.sqrt((np.concatenate([cur, tgt]) ** 2).sum(axis=1).mean())), 1e-9)
+    cs, ts = cur / s, tgt / s
+    A, b = _planar_h_system(cs, ts)
+    ut = ts[:, 0]
+    best_mask, best_count, best_cost = np.zeros(n, bool), 0, np.inf
+    batch = 64
+    it = 0
+    needed = max_iters
+    while it < min(max_iters, needed):
+        m = min(batch, max_iters - it)
+        idx = np.stack([rng.choice(n, 2, replace=False) for _ in range(m)])
+        rows = np.concatenate([idx, idx + n], axis=1)     # (m, 4): the u and v rows
+        As, bs = A[rows], b[rows]
+        with np.errstate(all='ignore'):
+            det = np.linalg.det(As)
+            ok = np.abs(det) > 1e-12
+            x = np.zeros((m, 4))
+            if ok.any():
+                x[ok] = np.linalg.solve(As[ok], bs[ok][..., None])[..., 0]
+            h11, h13, h31, h33 = x.T
+            w = h31[:, None] * ut[None, :] + h33[:, None]      # (m, n)
+            pu = (h11[:, None] * ut[None, :] + h13[:, None]) / w
+            pv = ts[None, :, 1] / w
+            dist = np.hypot(pu - cs[None, :, 0], pv - cs[None, :, 1]) * s
+        dist = np.where(ok[:, None] & (w > 0) & np.isfinite(dist), dist, np.inf)
+        inl = dist < threshold
+        cnt = inl.sum(axis=1)
+        cost = np.where(cnt > 0, np.minimum(dist, threshold).sum(axis=1), np.inf)
+        k = int(np.lexsort((np.arange(m), cost, -cnt))[0])
+        if cnt[k] > best_count or (cnt[k] == best_count and cost[k] < best_cost):
+            best_mask, best_count, best_cost = inl[k], int(cnt[k]), float(cost[k])
+        it += m
+        frac = best_count / n
+        if 0.0 < frac < 1.0:
+            needed = int(math.ceil(math.log(1 - confidence) / math.log(1 - frac ** 2)))
+        elif frac >= 1.0:
+            break
+    if best_count < 2:
+        return None, best_mask
+    mask = best_mask
+    x = None
+    wts = np.ones(n)
+    for _ in range(8):
+        # Weighted least squares: each row divided by the projective depth (h31 u_t + h33) of
+        # its point, so the algebraic residual becomes the transfer error in the current
+        # image, times a Tukey weight of that error with a scale from the inliers' own
+        # spread: near-plane points that pass the threshold but do not fit (off-plane points
+        # with little parallax) are weighted out instead of biasing H.
+        sel = np.concatenate([mask, mask])
+        ww = np.concatenate([wts, wts])[sel]
+        x_new, *_ = np.linalg.lstsq(A[sel] * ww[:, None], b[sel] * ww, rcond=None)
+        if not np.isfinite(x_new).all():
+            break
+        x = x_new
+        err = transfer_error(_planar_H(x), cs, ts) * s
+        new_mask = err < threshold
+        if new_mask.sum() < 2:
+            break
+        mask = new_mask
+        sigma = 1.4826 * float(np.median(err[mask]))
+        c = min(threshold, max(4.685 * sigma, 1e-6))
+        tukey = np.where(err < c, (1.0 - (err / c) ** 2) ** 2, 0.0)
+        depth = np.abs(x[2] * ut + x[3])
+        wts = np.sqrt(tukey) / np.maximum(depth, 1e-9)
+        mask = mask & (tukey > 0)
+        if mask.sum() < 2:
+            mask = new_mask
+            break
+    if x is None:
+        return None, best_mask
+    # back to pixels: H_px = S H S^-1 with S = diag(s, s, 1); h22 stays 1
+    h11, h13, h31, h33 = x
+    return np.array([[h11, 0.0, h13 * s], [0.0, 1.0, 0.0], [h31 / s, 0.0, h33]]), mask
+
+
 def _opencv_fundamental(cur, tgt, cfg: EstimatorConfig):
     method = OPENCV_METHODS[cfg.f_method]
     cv2.setRNGSeed(cfg.seed)
@@ -243,13 +353,17 @@ def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamer
                                       '(collinear or coincident)')
     reasons = []
     # --- homography, target -> current
-    cv2.setRNGSeed(config.seed)
-    try:
-        H, hmask = cv2.findHomography(tgt, cur, OPENCV_METHODS[config.h_method],
-                                      config.h_threshold_px, maxIters=config.max_iters,
-                                      confidence=config.confidence)
-    except cv2.error:  # USAC asserts on some degenerate samples instead of returning None
-        H, hmask = None, None
+    if config.h_method == 'planar':
+        H, hmask = fit_planar_homography(cur, tgt, config.h_threshold_px, config.max_iters,
+                                         config.confidence, np.random.default_rng(config.seed))
+    else:
+        cv2.setRNGSeed(config.seed)
+        try:
+            H, hmask = cv2.findHomography(tgt, cur, OPENCV_METHODS[config.h_method],
+                                          config.h_threshold_px, maxIters=config.max_iters,
+                                          confidence=config.confidence)
+        except cv2.error:  # USAC asserts on some degenerate samples instead of returning None
+            H, hmask = None, None
     h_valid = False
     h_in = 0
     h_res = float('nan')

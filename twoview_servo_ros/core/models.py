@@ -62,13 +62,14 @@ def fundamental(pose: Pose2D, alpha_x: float, alpha_y: float | None = None) -> n
     return F / np.linalg.norm(F)
 
 
-def psi_phi_from_homography(H: np.ndarray, alpha_x: float) -> tuple[float, float]:
-    """(psi, phi) from H under the assumption ``n_x = 0`` (plane facing the target camera).
+def pose_from_homography(H: np.ndarray, alpha_x: float, d_over_nz: float = 1.0
+                         ) -> tuple[float, float, float]:
+    """(x, z, phi) of the robot from H under ``n_x = 0`` (plane facing the target camera).
 
     With ``n_x = 0``, eq. 9 gives ``h11 = cos(phi)`` and ``h31 = -sin(phi) / alpha_x``, and
-    rotating ``(h13 / alpha_x - sin phi, h33 - cos phi)`` by ``phi`` gives ``(x, z) n_z / d_pi``,
-    whose ratio is ``x / z`` whatever the unknown scale. Used for psi(t) of eq. 10 when the
-    epipoles are not available.
+    rotating ``(h13 / alpha_x - sin phi, h33 - cos phi)`` by ``phi`` gives ``(x, z) n_z / d_pi``;
+    ``d_over_nz`` (the configured ``d_pi / n_z``) scales it to metres. With the default 1 the
+    position is in units of ``d_pi / n_z``: its direction (psi) does not depend on the scale.
     """
     H = np.asarray(H, float)
     phi = math.atan2(-alpha_x * H[2, 0], H[0, 0])
@@ -77,4 +78,13 @@ def psi_phi_from_homography(H: np.ndarray, alpha_x: float) -> tuple[float, float
     b = H[2, 2] - c
     u = c * a - s * b  # x n_z / d_pi
     w = s * a + c * b  # z n_z / d_pi
+    return u * d_over_nz, w * d_over_nz, phi
+
+
+def psi_phi_from_homography(H: np.ndarray, alpha_x: float) -> tuple[float, float]:
+    """(psi, phi) from H under ``n_x = 0`` (see :func:`pose_from_homography`): the ratio
+    ``x / z`` does not depend on the unknown scale. Used for psi(t) of eq. 10 when the
+    epipoles are not available.
+    """
+    u, w, phi = pose_from_homography(H, alpha_x)
     return psi_principal(u, w), phi

@@ -11,10 +11,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
+import numpy as np
+
 from .controllers import (EPIPOLAR, HOMOGRAPHY, NO_MODEL, ControllerConfig, EpipolarController,
-                          HomographyController, Measurement)
+                          HomographyController, Measurement, PoseHomographyController)
 from .geometry_types import TwoViewGeometry
-from .models import psi_phi_from_homography
+from .models import pose_from_homography, psi_phi_from_homography
 from .p3dx import VelocityLimits, saturate
 
 POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homography')
@@ -83,7 +85,9 @@ class SwitchingController:
 
     def reset(self) -> None:
         self.epi = EpipolarController(self.cfg, self.alpha)
-        self.hom = HomographyController(self.cfg, self.alpha)
+        self.hom = (PoseHomographyController(self.cfg, self.alpha)
+                    if self.cfg.homography_law == 'pose'
+                    else HomographyController(self.cfg, self.alpha))
         self.delta = NO_MODEL
         self.t0: Optional[float] = None
         self.last_switch = -math.inf
@@ -92,7 +96,7 @@ class SwitchingController:
         self.last_cmd = (0.0, 0.0)
         self._t_prev: Optional[float] = None
         self._frame_dt = 0.1
-        self._mf: Optional[Measurement] = None
+        self._mf: Optional[dict] = None  # alpha-beta state per output: (value, rate, t)
         self.converged = False
         self._conv_since: Optional[float] = None
         self.switch_times: list[float] = []
@@ -166,6 +170,9 @@ class SwitchingController:
     # ----------------------------------------------------------------- the loop step
     def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
         m = self._filter(Measurement.from_geometry(t, g))
+        self._update_rho(m)
+        if isinstance(self.hom, PoseHomographyController):
+            self.hom.observe(t, m, *self.last_cmd)
         # psi is measured with the source of the law in force (re-read after a switch below)
         self.hom.update_psi(t, *self._psi(m, self.delta))
         if self.t0 is None:
@@ -225,22 +232,55 @@ class SwitchingController:
                            self._desired(tau, m), why)
 
     def _filter(self, m: Measurement) -> Measurement:
-        """First-order low-pass of the measured outputs (``output_filter`` = 1: none).
+        """Alpha-beta tracking of the measured outputs (``output_filter`` = 1: none).
 
-        Each model's outputs restart from the raw value after a frame where it was invalid.
+        Each output (e_cx, e_tx and the entries of H) keeps a value and a rate; a frame
+        predicts ``y + dy dt`` and corrects by ``alpha`` (``output_filter``) and
+        ``beta = alpha^2 / (2 - alpha)`` (critically damped). Unlike a plain low-pass it does
+        not lag behind the ramps the desired trajectories ask for, so the noise goes down
+        (by about 3x at alpha = 0.15) without the loop slowing. A model restarts from the raw
+        value after a frame where it was invalid.
         """
         a = self.cfg.output_filter
-        prev = self._mf
-        self._mf = m
-        if a >= 1.0 or prev is None:
+        if a >= 1.0:
             return m
-        if m.f_valid and prev.f_valid:
-            m.e_cx = prev.e_cx + a * (m.e_cx - prev.e_cx)
-            m.e_tx = prev.e_tx + a * (m.e_tx - prev.e_tx)
-        if m.h_valid and prev.h_valid:
-            m.H = prev.H + a * (m.H - prev.H)
-            m.h13, m.h33 = float(m.H[0, 2]), float(m.H[2, 2])
+        b = a * a / (2.0 - a)
+        prev = self._mf
+
+        def track(key, z, ok):
+            st = prev.get(key) if prev is not None and ok else None
+            dt = m.t - st[2] if st is not None else 0.0
+            if st is None or not (0.0 < dt <= 1.0):
+                self._mf_next[key] = (z, np.zeros_like(z), m.t)
+                return z
+            y, dy, _ = st
+            pred = y + dy * dt
+            r = z - pred
+            y, dy = pred + a * r, dy + (b / dt) * r
+            self._mf_next[key] = (y, dy, m.t)
+            return y
+
+        self._mf_next = {}
+        if m.f_valid:
+            e = track('e', np.array([m.e_cx, m.e_tx]), True)
+            m.e_cx, m.e_tx = float(e[0]), float(e[1])
+        if m.h_valid:
+            H = track('H', np.asarray(m.H, float), True)
+            m.H = H
+            m.h13, m.h33 = float(H[0, 2]), float(H[2, 2])
+        self._mf = self._mf_next
         return m
+
+    def _update_rho(self, m: Measurement) -> None:
+        """The distance of the epipolar law (``rho_mode``): measured from H while valid."""
+        c = self.cfg
+        if c.rho_mode == 'homography' and m.h_valid:
+            z = pose_from_homography(m.H, self.alpha, c.d_over_nz)[1]
+            if math.isfinite(z):
+                self.epi.rho = -max(abs(z), c.rho_min)
+                return
+        if c.rho_mode == 'constant':
+            self.epi.rho = -abs(c.rho)
 
     def _start_homography(self, tau: float, m: Measurement) -> None:
         c = self.cfg
@@ -253,8 +293,12 @@ class SwitchingController:
 
     def _update_convergence(self, tau: float, m: Measurement) -> None:
         c = self.cfg
-        done = (self.delta == HOMOGRAPHY and m.h_valid and tau >= self.hom.traj.t2
-                and abs(m.h13) < c.converge_h13_px and abs(m.h33 - 1.0) < c.converge_h33)
+        if isinstance(self.hom, PoseHomographyController):
+            # the pose law needs no clock: at the goal when H says so, within the tolerances
+            done = self.delta == HOMOGRAPHY and m.h_valid and self.hom.at_goal()
+        else:
+            done = (self.delta == HOMOGRAPHY and m.h_valid and tau >= self.hom.traj.t2
+                    and abs(m.h13) < c.converge_h13_px and abs(m.h33 - 1.0) < c.converge_h33)
         if done:
             if self._conv_since is None:
                 self._conv_since = tau
