@@ -24,14 +24,15 @@
       pose_gamma: 0.15      # 1/s, v = gamma e cos(a) (Aicardi et al. 1995)
       pose_k: 0.6           # 1/s, w = k a + gamma cos(a) sin(a) / a (a + h theta)
       pose_h: 1.5
-      pose_e0_m: 0.07       # m, the goal's bearing fades out within about this distance
+      pose_e0_m: 0.15       # m: the pose from H of the rendered scene is noisier near the goal
+      pose_fade: hold       # no bearing within pose_e0_m (hold the heading), full beyond 2x
       pose_blend_s: 2.0     # s, fade-out of the continuity offset of the pose law
       pose_filter_xz: 0.1   # pose observer: correction gain of x, z (prediction: the command)
       pose_filter_phi: 0.3  # pose observer: correction gain of phi
       pre_phase: true
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late
-      e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular (-> homography)
+      e_singular_px: 0.0    # px: no forced homography at e_cx = 0, the damped inverse crosses it
       converge_pose_m: 0.01  # m, pose law: converged within this distance (observed pose)
       converge_phi_deg: 0.25 # deg, pose law: and this heading
       converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554), paper law
@@ -52,6 +53,7 @@
       min_matches: 12
       min_inliers: 10
       planar_ratio: 0.95
+      h_prior_keep: 0.7     # keep last frame's plane while it has 70 % of the best support
       seed: 0
     matcher:
       detector: orb         # see core.features.available_detectors()

@@ -24,6 +24,7 @@
       pose_k: 0.6           # 1/s, w = k a + gamma cos(a) sin(a) / a (a + h theta)
       pose_h: 1.5
       pose_e0_m: 0.07       # m, the goal's bearing fades out within about this distance
+      pose_fade: quartic    # quartic | hold (no bearing within pose_e0_m, full beyond 2x)
       pose_blend_s: 2.0     # s, fade-out of the continuity offset of the pose law
       pose_filter_xz: 0.1   # pose observer: correction gain of x, z (prediction: the command)
       pose_filter_phi: 0.3  # pose observer: correction gain of phi
@@ -51,6 +52,7 @@
       min_matches: 12
       min_inliers: 10
       planar_ratio: 0.95
+      h_prior_keep: 0.7     # keep last frame's plane while it has 70 % of the best support
       seed: 0
     matcher:
       detector: orb         # see core.features.available_detectors()

@@ -29,6 +29,13 @@ def run_sim(tmp_path: Path, name: str, domain_id: int, *extra: str, timeout_s: f
     return json.loads(out.read_text())
 
 
+def assert_converged(summary: dict, position_m: float = 0.05, phi_deg: float = 1.0) -> None:
+    """The run ended at the target: its own verdict, and ground truth within the bounds."""
+    e = summary['final_error']
+    assert summary['converged'], e
+    assert e['position_m'] <= position_m and e['phi_deg'] <= phi_deg, e
+
+
 def test_lockstep_runs_are_deterministic(tmp_path):
     a = run_sim(tmp_path, 'a', 104, '--duration', '3', '--seed', '0')
     b = run_sim(tmp_path, 'b', 104, '--duration', '3', '--seed', '0')
@@ -43,29 +50,23 @@ def test_lockstep_runs_are_deterministic(tmp_path):
 
 
 def test_closed_loop_from_paper_start(tmp_path):
-    """The rendered loop through the four node processes from the paper's real start.
-
-    What it guarantees today: every frame is answered, the commands respect the P3-DX limits
-    and are continuous at the switches, and the first phase (the pre-phase of eq. 6 and the
-    turn across the line of sight) is driven by valid two-view models and brings the robot
-    closer to the target. It does NOT yet converge to 5 cm / 1 deg in the rendered world (see
-    the README's limitations); that acceptance figure is measured by `make demo`.
-    """
+    """The rendered loop through the four node processes from the paper's real start
+    (1, -3, 0 deg), mixed scene, with config/sim_demo.yaml (what `make demo` runs): it ends
+    within 5 cm and 1 deg of the target by ground truth, by its own image-based verdict, and
+    on the way every frame is answered, the commands respect the P3-DX limits and are
+    continuous at the switches."""
     s = run_sim(tmp_path, 'loop', 104, '--start', '1', '-3', '0', '--scene', 'mixed',
-                '--duration', '30')
+                '--params', str(ROOT / 'config' / 'sim_demo.yaml'), '--duration', '110')
     assert s['latency_ms']['median'] > 0 and s['loop_rate_hz'] > 0
     rows = s['rows']
-    assert len(rows) >= 290  # 30 s at 10 Hz, lockstep: no frame lost
+    n_expected = int(s['duration_s'] * 10) - 5  # 10 Hz camera, lockstep: no frame lost
+    assert len(rows) >= n_expected, (len(rows), s['duration_s'])
     v = np.array([r['v'] for r in rows])
     w = np.array([r['w'] for r in rows])
     assert np.abs(v).max() <= 1.2 + 1e-9 and np.abs(w).max() <= 5.2 + 1e-9
     assert np.abs(np.diff(v)).max() <= 0.3 * 0.1 + 1e-9   # a_max dt
-    delta = np.array([r['delta'] for r in rows])
-    assert (delta >= 0).mean() >= 0.9  # a valid model on nearly every frame
     assert s['max_velocity_jump_at_switch']['v_mps'] <= 0.03 + 1e-9
-    start = np.hypot(1.0, -3.0)
-    d = [np.hypot(r['x'], r['z']) for r in rows]
-    assert min(d) < 0.8 * start, f'closest approach {min(d):.2f} m'
+    assert_converged(s)
 
 
 def test_recorded_sim_run_replays_exactly(tmp_path):
@@ -93,20 +94,13 @@ WATCHDOG_S = 0.5   # switching_controller watchdog_timeout_s in config/twoview_s
 FRAME_S = 0.1      # p3dx_sim camera period (10 Hz)
 
 
-def assert_converged(summary: dict, position_m: float = 0.05, phi_deg: float = 1.0) -> None:
-    """The run ended at the target. NOT asserted yet by the fault test: the rendered loop
-    does not converge today (README, limitations); call it there once it does."""
-    e = summary['final_error']
-    assert summary['converged'], e
-    assert e['position_m'] <= position_m and e['phi_deg'] <= phi_deg, e
-
-
 def test_matcher_killed_and_restarted_mid_run(tmp_path):
     """feature_matcher SIGKILLed 8 s into the servo, started again 3 s later (the target
     re-published): zero commands from the watchdog during the outage, the other nodes live
-    on, the robot drives again afterwards and keeps approaching the target."""
+    on, the robot drives again afterwards and still converges to the target."""
     s = run_sim(tmp_path, 'fault', FAULT_DOMAIN_ID, '--start', '1', '-3', '0', '--scene',
-                'mixed', '--duration', '25', '--fault-kill-matcher', '8', '3',
+                'mixed', '--params', str(ROOT / 'config' / 'sim_demo.yaml'),
+                '--duration', '120', '--fault-kill-matcher', '8', '3',
                 '--lockstep-timeout', '0.5')
     f = s['fault']
     assert f['applied'] == 'restarted', f
@@ -136,6 +130,7 @@ def test_matcher_killed_and_restarted_mid_run(tmp_path):
     assert np.mean([row['delta'] >= 0 for row in rows]) >= 0.9
     moved = np.hypot(rows[-1]['x'] - rows[0]['x'], rows[-1]['z'] - rows[0]['z'])
     assert moved > 0.05, f'moved {moved:.3f} m after the restart'
-    # still approaching the target (convergence itself: assert_converged, not yet)
+    # and it still gets there
     closest = min(np.hypot(row['x'], row['z']) for row in rows)
     assert closest < f['distance_at_kill_m'], (closest, f['distance_at_kill_m'])
+    assert_converged(s)

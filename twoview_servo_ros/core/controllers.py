@@ -69,6 +69,7 @@ class ControllerConfig:
     pose_k: float = 0.6
     pose_h: float = 1.5
     pose_e0_m: float = 0.07
+    pose_fade: str = 'quartic'
     pose_blend_s: float = 2.0
     pose_filter_xz: float = 0.1
     pose_filter_phi: float = 0.3
@@ -103,6 +104,8 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
     if not (math.isfinite(c.d_over_nz) and c.d_over_nz < 0):
         errs.append(f'd_over_nz must be negative (plane in front of the target), '
                     f'got {c.d_over_nz!r}')
+    if c.pose_fade not in ('quartic', 'hold'):
+        errs.append(f"pose_fade must be 'quartic' or 'hold', got {c.pose_fade!r}")
     if c.homography_law not in ('paper', 'pose'):
         errs.append(f"homography_law must be 'paper' or 'pose', got {c.homography_law!r}")
     if c.rho_mode not in ('constant', 'homography'):
@@ -403,12 +406,19 @@ class PoseHomographyController(HomographyController):
         theta = math.atan2(x, -z) if e > 0 else 0.0  # bearing of the goal from the robot
         a = math.atan2(math.sin(theta - phi), math.cos(theta - phi))
         # v = gamma e cos(a) is the goal's distance along the heading: well conditioned at
-        # any e. The bearing is not: within a few pose_e0_m of the goal it is mostly noise,
-        # so the steering fades it out (theta -> s theta) and holds the heading instead.
+        # any e. The bearing is not: near the goal it is mostly noise, and a lateral residual
+        # there asks for a heading the robot cannot use (the goal beside it), so the steering
+        # fades it out (theta -> s theta): 'quartic' smoothly over about pose_e0_m, 'hold'
+        # between 2 pose_e0_m and pose_e0_m, holding the heading inside while v closes the
+        # distance along it (the rendered scene, whose H pose is noisier, needs the latter).
         # (Within the hysteresis band of the direction the goal can be up to ~100 deg off the
         # heading; the faded bearing is taken on the line through the goal, in (-pi/2, pi/2],
         # so that a direction flip near the goal does not swing the steering by pi s.)
-        sw = (e * e / (e * e + c.pose_e0_m ** 2)) ** 2
+        if c.pose_fade == 'hold':  # 0 within pose_e0_m, 1 beyond twice that
+            r = min(max(e / c.pose_e0_m - 1.0, 0.0), 1.0)
+            sw = r * r * (3.0 - 2.0 * r)
+        else:  # 'quartic': (e^2 / (e^2 + e0^2))^2
+            sw = (e * e / (e * e + c.pose_e0_m ** 2)) ** 2
         th_line = theta - math.pi if theta > math.pi / 2 else (
             theta + math.pi if theta <= -math.pi / 2 else theta)
         th_s = sw * th_line

@@ -55,6 +55,7 @@ class EstimatorConfig:
     min_matches: int = 12
     min_inliers: int = 10
     planar_ratio: float = 0.95
+    h_prior_keep: float = 0.7
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -73,6 +74,8 @@ class EstimatorConfig:
         if self.min_matches < 8 or self.min_inliers < 4:
             raise ValueError(f'min_matches must be >= 8 and min_inliers >= 4, got '
                              f'{self.min_matches}, {self.min_inliers}')
+        if not (0.0 <= self.h_prior_keep <= 1.0):
+            raise ValueError(f'h_prior_keep must be in [0, 1], got {self.h_prior_keep!r}')
         if not (0.0 < self.planar_ratio <= 1.0):
             raise ValueError(f'planar_ratio must be in (0, 1], got {self.planar_ratio!r}')
 
@@ -220,10 +223,16 @@ def _planar_H(x: np.ndarray) -> np.ndarray:
 
 
 def fit_planar_homography(cur: np.ndarray, tgt: np.ndarray, threshold: float,
-                          max_iters: int, confidence: float, rng: np.random.Generator
+                          max_iters: int, confidence: float, rng: np.random.Generator,
+                          prior: np.ndarray | None = None, prior_keep: float = 0.0
                           ) -> tuple[np.ndarray | None, np.ndarray]:
     """2-point RANSAC for the planar-motion H (p_c ~ H p_t), then a refit on the inliers
     that minimises the transfer error (reweighted least squares).
+
+    ``prior`` (the previous frame's H) is kept as the hypothesis while its support is at
+    least ``prior_keep`` times the best sample's: a scene with several planes (a wall and the
+    faces of objects) then gives the same plane frame after frame instead of whichever won
+    this frame's sampling, and the pose read from H does not jump between planes.
 
     Returns ``(H, inlier_mask)`` with h22 = 1; H is None when no hypothesis has support.
     """
@@ -267,6 +276,15 @@ def fit_planar_homography(cur: np.ndarray, tgt: np.ndarray, threshold: float,
             needed = int(math.ceil(math.log(1 - confidence) / math.log(1 - frac ** 2)))
         elif frac >= 1.0:
             break
+    if prior is not None and prior_keep > 0 and np.isfinite(prior).all():
+        Hp = np.array([[prior[0, 0], 0.0, prior[0, 2] / s], [0.0, 1.0, 0.0],
+                       [prior[2, 0] * s, 0.0, prior[2, 2]]])
+        pm = transfer_error(Hp, cs, ts) * s < threshold
+        # the same plane as the best sample (most of the prior's support shared): keep the
+        # sample, it has more support; another plane: keep the prior while it holds up
+        shared = (pm & best_mask).sum() / max(int(pm.sum()), 1)
+        if shared < 0.5 and pm.sum() >= 2 and pm.sum() >= prior_keep * best_count:
+            best_mask, best_count = pm, int(pm.sum())
     if best_count < 2:
         return None, best_mask
     mask = best_mask
@@ -329,8 +347,8 @@ def _epipoles(F: np.ndarray) -> tuple[float, float]:
 
 
 def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamera,
-             config: EstimatorConfig = EstimatorConfig(), stamp: float = 0.0
-             ) -> TwoViewGeometry:
+             config: EstimatorConfig = EstimatorConfig(), stamp: float = 0.0,
+             h_prior: np.ndarray | None = None) -> TwoViewGeometry:
     """Estimate F and H from matched pixels, current (N, 2) against target (N, 2).
 
     Never raises on bad data: too few or degenerate correspondences come back as a
@@ -355,7 +373,8 @@ def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamer
     # --- homography, target -> current
     if config.h_method == 'planar':
         H, hmask = fit_planar_homography(cur, tgt, config.h_threshold_px, config.max_iters,
-                                         config.confidence, np.random.default_rng(config.seed))
+                                         config.confidence, np.random.default_rng(config.seed),
+                                         h_prior, config.h_prior_keep)
     else:
         cv2.setRNGSeed(config.seed)
         try:
@@ -425,19 +444,23 @@ def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamer
 
 
 class TwoViewEstimator:
-    """Stateful wrapper of :func:`estimate` that adds the epipole jump between frames."""
+    """Stateful wrapper of :func:`estimate`: the epipole jump between frames, and the
+    previous H as the prior of the planar fit (``h_prior_keep``)."""
 
     def __init__(self, camera: PinholeCamera, config: EstimatorConfig = EstimatorConfig()):
         self.camera = camera
         self.config = config
         self._prev: tuple[float, float] | None = None
+        self._prev_H: np.ndarray | None = None
 
     def reset(self) -> None:
         self._prev = None
+        self._prev_H = None
 
     def __call__(self, current_px: np.ndarray, target_px: np.ndarray,
                  stamp: float = 0.0) -> TwoViewGeometry:
-        g = estimate(current_px, target_px, self.camera, self.config, stamp)
+        g = estimate(current_px, target_px, self.camera, self.config, stamp, self._prev_H)
+        self._prev_H = np.array(g.H, float) if g.h_valid else None
         if not g.f_valid:
             return g
         jump = float('nan')
