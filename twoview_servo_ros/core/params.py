@@ -44,7 +44,8 @@ RANGES: dict[str, tuple[float, float]] = {
     'estimator.f_threshold_px': (0.01, 100.0), 'estimator.h_threshold_px': (0.01, 100.0),
     'estimator.confidence': (0.5, 0.999999), 'estimator.max_iters': (1, 100000),
     'estimator.min_matches': (8, 100000), 'estimator.min_inliers': (4, 100000),
-    'estimator.planar_ratio': (0.01, 1.0), 'estimator.h_prior_keep': (0.0, 1.0), 'estimator.seed': (0, 2**31 - 1),
+    'estimator.planar_ratio': (0.01, 1.0), 'estimator.h_prior_keep': (0.0, 1.0),
+    'estimator.seed': (0, 2**31 - 1),
 }
 
 PARAMS_FILE = 'twoview_servo.yaml'

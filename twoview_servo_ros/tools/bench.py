@@ -300,7 +300,8 @@ class Timer:
 
 
 class _TimedCv2:
-    """``estimation``'s view of cv2 with findHomography timed as stage H."""
+    """``estimation``'s view of cv2 with findHomography timed as stage H (h_method other
+    than planar; the planar fit is wrapped by :class:`StageProbes`)."""
 
     def __init__(self, timer: Timer) -> None:
         self._timer = timer
@@ -317,7 +318,7 @@ class StageProbes:
     wrapped while the context is active, and restored afterwards.
     """
 
-    NAMES = ('cv2', 'fit_planar_fundamental', '_opencv_fundamental')
+    NAMES = ('cv2', 'fit_planar_fundamental', '_opencv_fundamental', 'fit_planar_homography')
 
     def __init__(self, timer: Timer) -> None:
         self.timer = timer
@@ -329,6 +330,8 @@ class StageProbes:
         estimation.fit_planar_fundamental = self.timer.wrap('F', self.saved[
             'fit_planar_fundamental'])
         estimation._opencv_fundamental = self.timer.wrap('F', self.saved['_opencv_fundamental'])
+        estimation.fit_planar_homography = self.timer.wrap('H', self.saved[
+            'fit_planar_homography'])
         return self
 
     def __exit__(self, *exc: object) -> None:
