@@ -118,6 +118,39 @@ def transfer_error(H: np.ndarray, cur: np.ndarray, tgt: np.ndarray) -> np.ndarra
     return err
 
 
+def _ransac(n: int, k: int, distances, threshold: float, max_iters: int, confidence: float,
+            rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    """Batched RANSAC over minimal samples of ``k`` of ``n`` points.
+
+    ``distances(idx)`` maps samples (m, k) to the pixel distance (m, n) of every point under
+    each sample's model (inf where the sample gives none). The most inliers win, then the
+    lowest truncated cost; the number of iterations adapts to the inlier fraction.
+    Returns ``(inlier_mask, inlier_count)`` of the best sample.
+    """
+    best_mask, best_count, best_cost = np.zeros(n, bool), 0, np.inf
+    batch = 64
+    it = 0
+    needed = max_iters
+    while it < min(max_iters, needed):
+        m = min(batch, max_iters - it)
+        idx = np.stack([rng.choice(n, k, replace=False) for _ in range(m)])
+        dist = distances(idx)
+        inl = dist < threshold
+        cnt = inl.sum(axis=1)
+        cost = np.where(cnt > 0, np.minimum(dist, threshold).sum(axis=1), np.inf)
+        # the first hypothesis with the most inliers, then the lowest truncated cost
+        j = int(np.lexsort((np.arange(m), cost, -cnt))[0])
+        if cnt[j] > best_count or (cnt[j] == best_count and cost[j] < best_cost):
+            best_mask, best_count, best_cost = inl[j], int(cnt[j]), float(cost[j])
+        it += m
+        frac = best_count / n
+        if 0.0 < frac < 1.0:
+            needed = int(math.ceil(math.log(1 - confidence) / math.log(1 - frac ** k)))
+        elif frac >= 1.0:
+            break
+    return best_mask, best_count
+
+
 def _planar_rows(cur: np.ndarray, tgt: np.ndarray) -> np.ndarray:
     # p_c^T F p_t with F = [[0,a,0],[b,0,c],[0,d,0]] = a u_c v_t + b v_c u_t + c v_c + d v_t
     return np.column_stack([cur[:, 0] * tgt[:, 1], cur[:, 1] * tgt[:, 0], cur[:, 1], tgt[:, 1]])
@@ -144,13 +177,8 @@ def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
     A = _planar_rows(cs, ts)
     xt = np.column_stack([ts, np.ones(n)])
     xc = np.column_stack([cs, np.ones(n)])
-    best_mask, best_count, best_cost = np.zeros(n, bool), 0, np.inf
-    batch = 64
-    it = 0
-    needed = max_iters
-    while it < min(max_iters, needed):
-        m = min(batch, max_iters - it)
-        idx = np.stack([rng.choice(n, 3, replace=False) for _ in range(m)])
+
+    def distances(idx: np.ndarray) -> np.ndarray:
         _, _, vt = np.linalg.svd(A[idx])            # (m, 4, 4)
         a, b, c, d = vt[:, -1, :].T                  # null vectors, (m,) each
         # Sampson distance of every point under every hypothesis at once, in closed form for
@@ -163,20 +191,9 @@ def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
         num = xc[None, :, 0] * fx0 + xc[None, :, 1] * fx1 + fx2
         den = fx0 ** 2 + fx1 ** 2 + ft0 ** 2 + ft1 ** 2
         with np.errstate(divide='ignore', invalid='ignore'):
-            dist = np.abs(num) / np.sqrt(den) * s    # (m, n) pixels
-        inl = dist < threshold
-        cnt = inl.sum(axis=1)
-        cost = np.where(cnt > 0, np.minimum(dist, threshold).sum(axis=1), np.inf)
-        # the first hypothesis with the most inliers, then the lowest truncated cost
-        k = int(np.lexsort((np.arange(m), cost, -cnt))[0])
-        if cnt[k] > best_count or (cnt[k] == best_count and cost[k] < best_cost):
-            best_mask, best_count, best_cost = inl[k], int(cnt[k]), float(cost[k])
-        it += m
-        w = best_count / n
-        if 0.0 < w < 1.0:
-            needed = int(math.ceil(math.log(1 - confidence) / math.log(1 - w ** 3)))
-        elif w >= 1.0:
-            break
+            return np.abs(num) / np.sqrt(den) * s    # (m, n) pixels
+
+    best_mask, best_count = _ransac(n, 3, distances, threshold, max_iters, confidence, rng)
     if best_count < 3:
         return None, best_mask
     mask = best_mask
@@ -243,13 +260,9 @@ def fit_planar_homography(cur: np.ndarray, tgt: np.ndarray, threshold: float,
     cs, ts = cur / s, tgt / s
     A, b = _planar_h_system(cs, ts)
     ut = ts[:, 0]
-    best_mask, best_count, best_cost = np.zeros(n, bool), 0, np.inf
-    batch = 64
-    it = 0
-    needed = max_iters
-    while it < min(max_iters, needed):
-        m = min(batch, max_iters - it)
-        idx = np.stack([rng.choice(n, 2, replace=False) for _ in range(m)])
+
+    def distances(idx: np.ndarray) -> np.ndarray:
+        m = len(idx)
         rows = np.concatenate([idx, idx + n], axis=1)     # (m, 4): the u and v rows
         As, bs = A[rows], b[rows]
         with np.errstate(all='ignore'):
@@ -263,19 +276,9 @@ def fit_planar_homography(cur: np.ndarray, tgt: np.ndarray, threshold: float,
             pu = (h11[:, None] * ut[None, :] + h13[:, None]) / w
             pv = ts[None, :, 1] / w
             dist = np.hypot(pu - cs[None, :, 0], pv - cs[None, :, 1]) * s
-        dist = np.where(ok[:, None] & (w > 0) & np.isfinite(dist), dist, np.inf)
-        inl = dist < threshold
-        cnt = inl.sum(axis=1)
-        cost = np.where(cnt > 0, np.minimum(dist, threshold).sum(axis=1), np.inf)
-        k = int(np.lexsort((np.arange(m), cost, -cnt))[0])
-        if cnt[k] > best_count or (cnt[k] == best_count and cost[k] < best_cost):
-            best_mask, best_count, best_cost = inl[k], int(cnt[k]), float(cost[k])
-        it += m
-        frac = best_count / n
-        if 0.0 < frac < 1.0:
-            needed = int(math.ceil(math.log(1 - confidence) / math.log(1 - frac ** 2)))
-        elif frac >= 1.0:
-            break
+        return np.where(ok[:, None] & (w > 0) & np.isfinite(dist), dist, np.inf)
+
+    best_mask, best_count = _ransac(n, 2, distances, threshold, max_iters, confidence, rng)
     if prior is not None and prior_keep > 0 and np.isfinite(prior).all():
         Hp = np.array([[prior[0, 0], 0.0, prior[0, 2] / s], [0.0, 1.0, 0.0],
                        [prior[2, 0] * s, 0.0, prior[2, 2]]])
