@@ -145,6 +145,34 @@ def test_saturation_bounds_speed_and_acceleration(v, w, pv, pw, dt):
         assert abs(sw - pw) <= lim.alpha_max * dt + 1e-12
 
 
+_frame = st.tuples(st.floats(-3.0, 3.0), st.floats(-20.0, 1.0), st.floats(-60.0, 60.0),
+                   st.floats(-15.0, 15.0), st.booleans(), st.booleans())
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(_frame, min_size=1, max_size=40), st.sampled_from(['pose', 'paper']))
+def test_switching_commands_respect_the_limits(frames, law):
+    """Random measurement sequences (poses anywhere, epipoles near e_cx = 0, either model
+    missing): the switching controller's own output never exceeds |v|, |w| or the
+    accelerations of the P3-DX limits."""
+    lim = VelocityLimits()
+    ctrl = SwitchingController(ControllerConfig(homography_law=law), A, limits=lim)
+    pv = pw = 0.0
+    for k, (x, z, deg, ecx, f_ok, h_ok) in enumerate(frames):
+        pose = P(x, z, deg)
+        H = homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, A)
+        _, etx = epipoles(pose, A)
+        g = TwoViewGeometry(stamp=0.1 * k, n_matches=100, e_cx=ecx, e_tx=etx, H=H,
+                            f_valid=f_ok, h_valid=h_ok, f_inliers=80, h_inliers=60)
+        out = ctrl.step(0.1 * k, g)
+        assert math.isfinite(out.v) and math.isfinite(out.w)
+        assert abs(out.v) <= lim.v_max + 1e-12 and abs(out.w) <= lim.w_max + 1e-12
+        if k > 0 and out.delta != NO_MODEL and out.phase != 'converged':
+            assert abs(out.v - pv) <= lim.a_max * 0.1 + 1e-9
+            assert abs(out.w - pw) <= lim.alpha_max * 0.1 + 1e-9
+        pv, pw = out.v, out.w
+
+
 # ------------------------------------------------------------------ closed loop (section 7.1)
 def _run(start, **kw):
     return run_synthetic(SynthConfig(start=P(*start), **kw)).summary
