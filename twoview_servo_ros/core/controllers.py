@@ -305,6 +305,15 @@ class HomographyController(_Tracker):
         D, dD = tr(t, self.psi, self.psi_dot)
         return np.array(D), np.array(dD)
 
+    def observe(self, t: float, m: Measurement, v: float, w: float) -> None:
+        """Each frame, with the command in force; Table 1's law keeps no pose."""
+
+    def at_goal(self, tau: float, m: Measurement) -> bool:
+        """At the goal by the images: past T2, h13 -> 0 and h33 -> 1 within the tolerances."""
+        c = self.cfg
+        return bool(tau >= self.traj.t2 and abs(m.h13) < c.converge_h13_px
+                    and abs(m.h33 - 1.0) < c.converge_h33)
+
     def Linv(self, m: Measurement) -> np.ndarray:
         """L_H^-1 of Table 1, shape (2, 2)."""
         a, g = self.alpha, self.cfg.d_over_nz
@@ -338,7 +347,6 @@ class PoseHomographyController(HomographyController):
     def __init__(self, config: ControllerConfig, alpha_x: float):
         super().__init__(config, alpha_x)
         self.u_offset = np.zeros(2)
-        self.last_pose = (math.nan, math.nan, math.nan)
         self._obs: Optional[tuple[float, float, float]] = None
         self._obs_t: Optional[float] = None
         self._reverse = False
@@ -385,7 +393,6 @@ class PoseHomographyController(HomographyController):
         direction from chattering.
         """
         x, z, phi = self.pose(m)
-        self.last_pose = (x, z, phi)
         along = -(x * -math.sin(phi) + z * math.cos(phi))  # goal's distance along the heading
         e = math.hypot(x, z)
         lim = 0.2 * e
@@ -444,8 +451,9 @@ class PoseHomographyController(HomographyController):
             self.nu(t, m)  # the Table 1 outputs and goals, reported on servo/state
         return float(pv + b * self.u_offset[0]), float(pw + b * self.u_offset[1])
 
-    def at_goal(self) -> bool:
-        """The observed pose (from the images) within the convergence tolerances."""
+    def at_goal(self, tau: float, m: Measurement) -> bool:
+        """The observed pose (from the images) within the convergence tolerances; the pose
+        law needs no clock."""
         if self._obs is None:
             return False
         x, z, phi = self._obs

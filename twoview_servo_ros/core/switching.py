@@ -171,8 +171,7 @@ class SwitchingController:
     def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
         m = self._filter(Measurement.from_geometry(t, g))
         self._update_rho(m)
-        if isinstance(self.hom, PoseHomographyController):
-            self.hom.observe(t, m, *self.last_cmd)
+        self.hom.observe(t, m, *self.last_cmd)
         # psi is measured with the source of the law in force (re-read after a switch below)
         self.hom.update_psi(t, *self._psi(m, self.delta))
         if self.t0 is None:
@@ -247,8 +246,8 @@ class SwitchingController:
         b = a * a / (2.0 - a)
         prev = self._mf
 
-        def track(key, z, ok):
-            st = prev.get(key) if prev is not None and ok else None
+        def track(key, z):
+            st = prev.get(key) if prev is not None else None
             dt = m.t - st[2] if st is not None else 0.0
             if st is None or not (0.0 < dt <= 1.0):
                 self._mf_next[key] = (z, np.zeros_like(z), m.t)
@@ -262,10 +261,10 @@ class SwitchingController:
 
         self._mf_next = {}
         if m.f_valid:
-            e = track('e', np.array([m.e_cx, m.e_tx]), True)
+            e = track('e', np.array([m.e_cx, m.e_tx]))
             m.e_cx, m.e_tx = float(e[0]), float(e[1])
         if m.h_valid:
-            H = track('H', np.asarray(m.H, float), True)
+            H = track('H', np.asarray(m.H, float))
             m.H = H
             m.h13, m.h33 = float(H[0, 2]), float(H[2, 2])
         self._mf = self._mf_next
@@ -274,13 +273,10 @@ class SwitchingController:
     def _update_rho(self, m: Measurement) -> None:
         """The distance of the epipolar law (``rho_mode``): measured from H while valid."""
         c = self.cfg
-        if c.rho_mode == 'homography' and m.h_valid:
+        if c.rho_mode == 'homography' and m.h_valid:  # 'constant': the law's own -rho
             z = pose_from_homography(m.H, self.alpha, c.d_over_nz)[1]
             if math.isfinite(z):
                 self.epi.rho = -max(abs(z), c.rho_min)
-                return
-        if c.rho_mode == 'constant':
-            self.epi.rho = -abs(c.rho)
 
     def _start_homography(self, tau: float, m: Measurement) -> None:
         c = self.cfg
@@ -293,12 +289,7 @@ class SwitchingController:
 
     def _update_convergence(self, tau: float, m: Measurement) -> None:
         c = self.cfg
-        if isinstance(self.hom, PoseHomographyController):
-            # the pose law needs no clock: at the goal when H says so, within the tolerances
-            done = self.delta == HOMOGRAPHY and m.h_valid and self.hom.at_goal()
-        else:
-            done = (self.delta == HOMOGRAPHY and m.h_valid and tau >= self.hom.traj.t2
-                    and abs(m.h13) < c.converge_h13_px and abs(m.h33 - 1.0) < c.converge_h33)
+        done = self.delta == HOMOGRAPHY and m.h_valid and self.hom.at_goal(tau, m)
         if done:
             if self._conv_since is None:
                 self._conv_since = tau
