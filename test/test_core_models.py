@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.estimation import EstimatorConfig, estimate
@@ -91,6 +91,8 @@ def test_fundamental_annihilates_projections_and_epipoles(pose):
 
 @settings(max_examples=100, deadline=None)
 @given(pose=poses, v=st.floats(-1, 1), w=st.floats(-0.5, 0.5), d=st.floats(3.0, 20.0))
+@example(pose=Pose2D(0.0, -2.0, 0.3098310941002351), v=1.0, w=1e-06, d=3.0)  # small |w|:
+@example(pose=Pose2D(0.0, -2.0, 0.25), v=1.0, w=1e-06, d=3.0)  # once lost to cancellation
 def test_table1_derivatives_match_finite_differences(pose, v, w, d):
     a, dt = CAM.alpha_x, 1e-6
     nxt = unicycle_step(pose, v, w, dt)

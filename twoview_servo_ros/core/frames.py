@@ -68,11 +68,12 @@ def world_to_camera(points_w: np.ndarray, pose: Pose2D, height: float = 0.0) -> 
 def unicycle_step(pose: Pose2D, v: float, w: float, dt: float) -> Pose2D:
     """Integrate eq. 2 exactly over ``dt`` for constant (v, w)."""
     x, z, phi = pose
-    if abs(w) < 1e-9:
-        return Pose2D(x - math.sin(phi) * v * dt, z + math.cos(phi) * v * dt, phi)
-    phi1 = phi + w * dt
-    r = v / w
-    # d/dt x = -sin(phi) v  ->  x1 = x + r (cos phi1 - cos phi)
-    return Pose2D(x + r * (math.cos(phi1) - math.cos(phi)),
-                  z + r * (math.sin(phi1) - math.sin(phi)),
-                  wrap_angle(phi1))
+    # d/dt x = -sin(phi) v: x1 = x + (v / w) (cos phi1 - cos phi), written as the chord
+    # v dt sinc(w dt / 2) along the mid heading, which is exact for every w and has no
+    # cancellation for small |w| (v / w times a difference of near-equal cosines loses
+    # precision there)
+    half = 0.5 * w * dt
+    chord = v * dt * (math.sin(half) / half if abs(half) > 1e-12 else 1.0)
+    mid = phi + half
+    return Pose2D(x - math.sin(mid) * chord, z + math.cos(mid) * chord,
+                  wrap_angle(phi + w * dt))
