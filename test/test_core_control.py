@@ -213,6 +213,19 @@ def test_focal_length_too_long_still_converges():
     assert s['converged'] and e['position_m'] <= 0.05 and e['phi_deg'] <= 1.0, e
 
 
+@pytest.mark.parametrize('focal, start', [(0.75, (-2, -10, -20)), (0.75, (1, -3, 0)),
+                                          (1.25, (1, -3, 0))])
+def test_focal_length_25_percent_off_with_online_focal(focal, start):
+    """With ``focal_online`` the pose law estimates the focal length from H; the runs that a
+    25 % error breaks without it (21 cm / 11 deg, 10 cm / 26 deg, 49 cm) end within 2 cm and
+    0.2 deg, and the estimate lands within 1 % of the true ratio."""
+    r = run_synthetic(SynthConfig(start=P(*start), scene='mixed', focal_scale=focal,
+                                  controller=ControllerConfig(focal_online=True)))
+    e = r.summary['final_error']
+    assert e['position_m'] <= 0.02 and e['phi_deg'] <= 0.2, e
+    assert r.rows[-1]['focal_scale'] == pytest.approx(focal, rel=0.01)
+
+
 def test_paper_homography_law_still_available():
     """homography_law: paper keeps Table 1's law with eq. 10-12 (noise-free it converges)."""
     s = _run((-2, -10, -20), scene='mixed',
@@ -284,6 +297,18 @@ def test_pose_from_homography_inverts_eq9(x, z, deg, d_pi):
     xe, ze, phie = pose_from_homography(H, A, -d_pi)
     assert xe == pytest.approx(x, abs=1e-6) and ze == pytest.approx(z, abs=1e-6)
     assert phie == pytest.approx(math.radians(deg), abs=1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-3, 3), st.floats(-20, -0.2), st.floats(-40, 40).filter(lambda d: abs(d) > 1),
+       st.floats(3, 20), st.floats(0.5, 2.0))
+def test_focal_evidence_recovers_the_true_focal_length(x, z, deg, d_pi, scale):
+    """H of a camera whose focal length is ``scale`` times the configured one: one frame's
+    least-squares terms give scale^2 exactly (eq. 9, n_x = 0)."""
+    from twoview_servo_ros.core.models import focal_evidence
+    H = homography(P(x, z, deg), np.array([0.0, 0.0, -1.0]), d_pi, A * scale)
+    num, den = focal_evidence(H, A)
+    assert num / den == pytest.approx(scale ** 2, rel=1e-6)
 
 
 def _pose_measurement(x, z, deg, d_pi=8.0):

@@ -177,6 +177,10 @@ def cmd_sweep(args) -> int:
     workers = max(1, min(args.workers, os.cpu_count() or 1))
     if workers > 1:
         import multiprocessing as mp
+        # One BLAS/OpenMP thread per worker: the fits are small matrices, and two workers that
+        # each spin a thread pool on two cores ran 9x slower than this.
+        for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+            os.environ.setdefault(var, '1')
         with mp.get_context('spawn').Pool(workers) as pool:
             for i, r in enumerate(pool.imap(_run_one, jobs)):
                 results.append(r.summary)

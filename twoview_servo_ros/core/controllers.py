@@ -20,7 +20,7 @@ from typing import Optional
 import numpy as np
 
 from .geometry_types import TwoViewGeometry
-from .models import pose_from_homography
+from .models import focal_evidence, pose_from_homography
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
@@ -73,6 +73,8 @@ class ControllerConfig:
     pose_blend_s: float = 2.0
     pose_filter_xz: float = 0.1
     pose_filter_phi: float = 0.3
+    focal_online: bool = False
+    focal_prior: float = 0.05
     converge_pose_m: float = 0.01
     converge_phi_deg: float = 0.25
     converge_h13_px: float = 2.0
@@ -117,6 +119,8 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
                     f'got {c.h13_psi_gain!r}')
     if not (0.0 < c.output_filter <= 1.0):
         errs.append(f'output_filter must be in (0, 1], got {c.output_filter!r}')
+    if not isinstance(c.focal_online, (bool, np.bool_)):
+        errs.append(f'focal_online must be a bool, got {c.focal_online!r}')
     for name in ('pose_filter_xz', 'pose_filter_phi'):
         if not (0.0 < getattr(c, name) <= 1.0):
             errs.append(f'{name} must be in (0, 1], got {getattr(c, name)!r}')
@@ -255,6 +259,7 @@ class HomographyController(_Tracker):
         super().__init__((config.k_13, config.k_33), config.blend_s)
         self.cfg = config
         self.alpha = alpha_x
+        self.focal_scale = 1.0  # alpha_true / alpha_x as the law uses it (the paper's: 1)
         self.traj: Optional[HomographyTrajectory] = None
         self.psi = float('nan')
         self.psi_dot = 0.0
@@ -351,6 +356,7 @@ class PoseHomographyController(HomographyController):
         self._obs_t: Optional[float] = None
         self._reverse = False
         self.blend_s = config.pose_blend_s
+        self._focal_num = self._focal_den = 0.0
 
     def observe(self, t: float, m: Measurement, v: float, w: float) -> None:
         """Pose observer: predict with the command in force (eq. 2), correct with H's pose.
@@ -368,7 +374,8 @@ class PoseHomographyController(HomographyController):
         self._obs_t = t
         if not m.h_valid:
             return
-        meas = pose_from_homography(m.H, self.alpha, c.d_over_nz)
+        self._update_focal(m.H)
+        meas = pose_from_homography(m.H, self.alpha * self.focal_scale, c.d_over_nz)
         if not all(math.isfinite(q) for q in meas):
             return
         if self._obs is None:
@@ -379,10 +386,39 @@ class PoseHomographyController(HomographyController):
         kx, kp = c.pose_filter_xz, c.pose_filter_phi
         self._obs = (x + kx * (meas[0] - x), z + kx * (meas[1] - z), phi + kp * dphi)
 
+    def _update_focal(self, H: np.ndarray) -> None:
+        """Least-squares focal length from every valid H so far (``focal_online``).
+
+        The pose from H couples the lateral position to the heading through the focal length
+        (``x n_z / d_pi = h13 / alpha_x - sin(phi)``, ``sin(phi) = -alpha_x h31``): with
+        ``alpha_x`` 25 % off, a heading error reads as a lateral one and the posture law ends
+        at the wrong place or oscillates. Eq. 9 determines the focal length wherever
+        ``phi != 0`` (:func:`core.models.focal_evidence`), and the approach turns the robot
+        through tens of degrees. ``focal_prior`` is the weight of the configured value, in
+        units of ``g^4`` (one frame at ``phi`` = 28 deg weighs 0.05); the estimate is kept
+        within a factor of 2 of it.
+
+        Off by default: measured at sigma = 1 px in the mixed scene, the estimate of a correct
+        focal length comes out 3-7 % long (the far frames, at large |phi|, weigh most and fit
+        worst), and the lateral position's sensitivity to it, ``d_pi (s - 1/s) sin(phi)``,
+        made 21 of 60 sweep runs fail that pass without it. For a camera known to be badly
+        calibrated (noise-free, 25 % off: every paper start within 1.5 cm with it).
+        """
+        if not self.cfg.focal_online:
+            return
+        num, den = focal_evidence(H, self.alpha)
+        if not (math.isfinite(num) and math.isfinite(den)):
+            return
+        self._focal_num += num
+        self._focal_den += den
+        p = self.cfg.focal_prior
+        q = (self._focal_num + p) / (self._focal_den + p)
+        self.focal_scale = math.sqrt(min(max(q, 0.25), 4.0))
+
     def pose(self, m: Measurement) -> tuple[float, float, float]:
         if self._obs is not None:
             return self._obs
-        return pose_from_homography(m.H, self.alpha, self.cfg.d_over_nz)
+        return pose_from_homography(m.H, self.alpha * self.focal_scale, self.cfg.d_over_nz)
 
     def polar(self, m: Measurement) -> tuple[float, float, dict]:
         """(v, w) of the posture law at the observed pose, forward or reversing.

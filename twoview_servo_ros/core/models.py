@@ -81,6 +81,19 @@ def pose_from_homography(H: np.ndarray, alpha_x: float, d_over_nz: float = 1.0
     return u * d_over_nz, w * d_over_nz, phi
 
 
+def focal_evidence(H: np.ndarray, alpha_x: float) -> tuple[float, float]:
+    """One frame's least-squares terms for the focal length from H under ``n_x = 0``.
+
+    Eq. 9 gives ``h11 = cos(phi)`` (no focal length in it) and ``h31 = -sin(phi) / alpha_x``
+    (the TRUE focal length), so ``q g^2 = 1 - h11^2`` with ``g = alpha_x h31`` for the
+    configured ``alpha_x`` and ``q = (alpha_true / alpha_x)^2``. Returns ``(g^2 (1 - h11^2),
+    g^4)``: summed over frames, their ratio is the least-squares ``q``. A frame weighs
+    ``sin^4(phi)``: at ``phi = 0`` the focal length is not observable from H.
+    """
+    g = alpha_x * float(H[2, 0])
+    return g * g * (1.0 - float(H[0, 0]) ** 2), g ** 4
+
+
 def psi_phi_from_homography(H: np.ndarray, alpha_x: float) -> tuple[float, float]:
     """(psi, phi) from H under ``n_x = 0`` (see :func:`pose_from_homography`): the ratio
     ``x / z`` does not depend on the unknown scale. Used for psi(t) of eq. 10 when the

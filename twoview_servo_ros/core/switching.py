@@ -308,7 +308,7 @@ class SwitchingController:
 
     def _measured(self, m: Measurement) -> dict:
         return {'e_cx': m.e_cx, 'e_tx': m.e_tx, 'h13': m.h13, 'h33': m.h33,
-                'psi': self.hom.psi}
+                'psi': self.hom.psi, 'focal_scale': self.hom.focal_scale}
 
     def _desired(self, tau: float, m: Measurement) -> dict:
         out = {'e_cx_d': math.nan, 'e_tx_d': math.nan, 'h13_d': math.nan, 'h33_d': math.nan}
