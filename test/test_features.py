@@ -171,3 +171,24 @@ def test_config_from_dict() -> None:
     with pytest.raises(ValueError, match=r"unknown matcher settings \['n_feature'\]"):
         MatcherConfig.from_dict({'n_feature': 10})
     assert {'orb', 'sift'} <= set(available_detectors())
+
+
+@pytest.mark.parametrize('detector', available_detectors())
+def test_array_matcher_equals_opencv_bfmatcher(target: np.ndarray, detector: str) -> None:
+    """The ratio test and the mutual check on cv2.batchDistance arrays keep exactly the pairs
+    that cv2.BFMatcher's knnMatch (k = 2) and a full back-match keep."""
+    cur = cv2.warpPerspective(target, warp_homography(-12, -20, 10, 0.9), (W, H))
+    fm = FeatureMatcher(MatcherConfig(detector=detector, n_features=500, ratio=0.8))
+    fm.set_target(target)
+    m = fm.match(cur)
+    pts, desc = fm.detect(cur)
+    tpts, tdesc = fm.detect(target)
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING if fm.config.binary else cv2.NORM_L2, False)
+    back = {d.queryIdx: d.trainIdx for d in bf.match(tdesc, desc)}
+    ref = set()
+    for p in bf.knnMatch(desc, tdesc, k=2):
+        if len(p) == 2 and p[1].distance > 0 and p[0].distance / p[1].distance < 0.8 \
+                and back.get(p[0].trainIdx) == p[0].queryIdx:
+            ref.add((tuple(pts[p[0].queryIdx]), tuple(tpts[p[0].trainIdx])))
+    ours = {(tuple(c), tuple(t)) for c, t in zip(m.current_px, m.target_px)}
+    assert len(ref) >= 30 and ours == ref

@@ -118,6 +118,31 @@ def transfer_error(H: np.ndarray, cur: np.ndarray, tgt: np.ndarray) -> np.ndarra
     return err
 
 
+def _distinct_samples(rng: np.random.Generator, n: int, k: int, m: int) -> np.ndarray:
+    """``m`` uniform samples (m, k) of ``k`` distinct indices in ``range(n)``, ``k <= n``.
+
+    The j-th pick is uniform over the ``n - j`` indices not yet taken: a draw ``r`` is moved
+    past every earlier pick at or below it, in increasing order. Vectorised over the samples
+    (one ``rng.choice`` call per sample cost more than the model fits).
+    """
+    idx = np.empty((m, k), np.int64)
+    for j in range(k):
+        r = rng.integers(0, n - j, m)
+        taken = np.sort(idx[:, :j], axis=1)
+        for c in range(j):
+            r = r + (r >= taken[:, c])
+        idx[:, j] = r
+    return idx
+
+
+def _null_3x4(M: np.ndarray) -> np.ndarray:
+    """Null vectors (m, 4) of a stack of 3x4 matrices (m, 3, 4): the signed 3x3 minors
+    (the generalised cross product of the three rows); zero for a rank-deficient sample."""
+    cols = ((1, 2, 3), (0, 2, 3), (0, 1, 3), (0, 1, 2))
+    return np.stack([(-1) ** i * np.linalg.det(M[:, :, c]) for i, c in enumerate(cols)],
+                    axis=1)
+
+
 def _ransac(n: int, k: int, distances, threshold: float, max_iters: int, confidence: float,
             rng: np.random.Generator) -> tuple[np.ndarray, int]:
     """Batched RANSAC over minimal samples of ``k`` of ``n`` points.
@@ -133,7 +158,7 @@ def _ransac(n: int, k: int, distances, threshold: float, max_iters: int, confide
     needed = max_iters
     while it < min(max_iters, needed):
         m = min(batch, max_iters - it)
-        idx = np.stack([rng.choice(n, k, replace=False) for _ in range(m)])
+        idx = _distinct_samples(rng, n, k, m)
         dist = distances(idx)
         inl = dist < threshold
         cnt = inl.sum(axis=1)
@@ -179,8 +204,7 @@ def fit_planar_fundamental(cur: np.ndarray, tgt: np.ndarray, threshold: float,
     xc = np.column_stack([cs, np.ones(n)])
 
     def distances(idx: np.ndarray) -> np.ndarray:
-        _, _, vt = np.linalg.svd(A[idx])            # (m, 4, 4)
-        a, b, c, d = vt[:, -1, :].T                  # null vectors, (m,) each
+        a, b, c, d = _null_3x4(A[idx]).T             # null vectors, (m,) each
         # Sampson distance of every point under every hypothesis at once, in closed form for
         # F = [[0, a, 0], [b, 0, c], [0, d, 0]]: F x_t and F^T x_c
         fx0 = a[:, None] * xt[None, :, 1]

@@ -133,6 +133,11 @@ class Matches:
         return cls(z2, z2.copy(), np.zeros(0, np.float32), int(n_current), int(n_target))
 
 
+def _strength_key(k: Any) -> tuple:
+    """Strongest first; the rest of the key makes the order total (deterministic)."""
+    return (-k.response, k.pt[1], k.pt[0], -k.size, k.angle, k.octave)
+
+
 def to_grey(image: np.ndarray, rgb: bool = True, mono: str = 'luma') -> np.ndarray:
     """Convert (H, W) / (H, W, 1) mono or (H, W, 3|4) colour to an 8-bit grey (H, W).
 
@@ -171,9 +176,6 @@ class FeatureMatcher:
     def __init__(self, config: MatcherConfig | None = None) -> None:
         self.config = config if config is not None else MatcherConfig()
         self._detector = self._make_detector()
-        norm = cv2.NORM_HAMMING if self.config.binary else cv2.NORM_L2
-        # crossCheck stays off: it is incompatible with k = 2; the mutual check is ours.
-        self._bf = cv2.BFMatcher(norm, False)
         self._target_px: np.ndarray | None = None
         self._target_desc: np.ndarray | None = None
         self.target_shape: tuple[int, int] | None = None
@@ -210,14 +212,26 @@ class FeatureMatcher:
                ) -> tuple[np.ndarray, np.ndarray | None]:
         """Keypoints (K, 2) float32 pixels and descriptors (K, D) (None when K = 0)."""
         grey = to_grey(image, rgb, self.config.mono)
-        kps = self._detector.detect(grey, None)
-        kps = self._select(list(kps), grey.shape)
-        if not kps:
-            return np.zeros((0, 2), np.float32), None
-        kps, desc = self._detector.compute(grey, kps)
-        if desc is None or len(kps) == 0:
-            return np.zeros((0, 2), np.float32), None
-        pts = np.array([k.pt for k in kps], np.float32).reshape(-1, 2)
+        c = self.config
+        if c.grid_rows * c.grid_cols == 1 and c.detector in ('orb', 'sift'):
+            # The detector keeps the n_features strongest itself: one pass builds the pyramid
+            # once (detect then compute built it twice, 0.5 ms of 5 at 640x480 with ORB).
+            kps, desc = self._detector.detectAndCompute(grey, None)
+            if desc is None or len(kps) == 0:
+                return np.zeros((0, 2), np.float32), None
+            pts = cv2.KeyPoint_convert(kps).astype(np.float32).reshape(-1, 2)
+            resp = np.fromiter((k.response for k in kps), np.float64, len(kps))
+            # strongest first, ties by position (lexsort is stable): a deterministic order
+            order = np.lexsort((pts[:, 0], pts[:, 1], -resp))[:c.n_features]
+            return pts[order], desc[order]
+        else:
+            kps = self._select(list(self._detector.detect(grey, None)), grey.shape)
+            if not kps:
+                return np.zeros((0, 2), np.float32), None
+            kps, desc = self._detector.compute(grey, kps)
+            if desc is None or len(kps) == 0:
+                return np.zeros((0, 2), np.float32), None
+        pts = cv2.KeyPoint_convert(kps).astype(np.float32).reshape(-1, 2)
         return pts, desc
 
     def _select(self, kps: list, shape: tuple[int, ...]) -> list:
@@ -225,7 +239,7 @@ class FeatureMatcher:
         c = self.config
         if not kps:
             return []
-        kps.sort(key=lambda k: (-k.response, k.pt[1], k.pt[0], -k.size, k.angle, k.octave))
+        kps.sort(key=_strength_key)
         cells = c.grid_rows * c.grid_cols
         if cells > 1:
             h, w = shape[:2]
@@ -275,10 +289,9 @@ class FeatureMatcher:
             # back-match only the target keypoints the ratio test chose: the same result as
             # matching all of them, at a fraction of the cost
             chosen = np.unique(ti)
-            back = self._bf.match(self._target_desc[chosen], desc)
+            _, back = self._nearest(self._target_desc[chosen], desc, 1)
             best_cur = np.full(n_tgt, -1, np.int64)
-            for m in back:
-                best_cur[chosen[m.queryIdx]] = m.trainIdx
+            best_cur[chosen] = back[:, 0]
             keep = best_cur[ti] == qi
             qi, ti, dist, score = qi[keep], ti[keep], dist[keep], score[keep]
         order = np.lexsort((ti, qi, dist, score))
@@ -291,17 +304,26 @@ class FeatureMatcher:
     def _ratio_matches(self, desc_cur: np.ndarray, desc_tgt: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Return current index, target index, distance and ratio of the matches that pass."""
-        knn = self._bf.knnMatch(desc_cur, desc_tgt, k=2)
-        rows = [(p[0].queryIdx, p[0].trainIdx, p[0].distance, p[1].distance)
-                for p in knn if len(p) == 2]
-        if not rows:
-            e = np.zeros(0, np.int64)
+        e = np.zeros(0, np.int64)
+        if desc_tgt.shape[0] < 2:
             return e, e.copy(), np.zeros(0), np.zeros(0)
-        a = np.array(rows, float)
-        d1, d2 = a[:, 2], a[:, 3]
+        dist, idx = self._nearest(desc_cur, desc_tgt, 2)
+        d1, d2 = dist[:, 0], dist[:, 1]
         with np.errstate(divide='ignore', invalid='ignore'):
             # d2 == 0 means two identical best candidates: ambiguous, score 1 (rejected).
             score = np.where(d2 > 0, d1 / np.where(d2 > 0, d2, 1.0), 1.0)
-        keep = score < self.config.ratio
-        return (a[keep, 0].astype(np.int64), a[keep, 1].astype(np.int64), d1[keep],
-                score[keep])
+        keep = (score < self.config.ratio) & (idx[:, 1] >= 0)
+        qi = np.flatnonzero(keep).astype(np.int64)
+        return qi, idx[keep, 0].astype(np.int64), d1[keep], score[keep]
+
+    def _nearest(self, query: np.ndarray, train: np.ndarray, k: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Brute-force k nearest neighbours as arrays: distances (N, k) float64 and train
+        indices (N, k) int64 (-1 where train has fewer than k rows). ``cv2.batchDistance`` is
+        the kernel BFMatcher runs, without a DMatch object per neighbour (0.7 ms a frame of
+        Python at 1000 x 1000)."""
+        binary = self.config.binary
+        dist, idx = cv2.batchDistance(query, train, cv2.CV_32S if binary else cv2.CV_32F,
+                                      normType=cv2.NORM_HAMMING if binary else cv2.NORM_L2,
+                                      K=k)
+        return dist.astype(np.float64).reshape(-1, k), idx.astype(np.int64).reshape(-1, k)
