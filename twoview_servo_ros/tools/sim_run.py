@@ -72,7 +72,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='switching (the params file policy), or one law alone')
     p.add_argument('--seed', type=int, default=0, help='scene seed')
     p.add_argument('--duration', type=float, default=None,
-                   help='simulated seconds (default 1.25 controller.T2)')
+                   help='simulated seconds (default 1.5 controller.T2, as synth; the run '
+                   'ends at convergence)')
     p.add_argument('--json', default=None, help='write the summary here')
     p.add_argument('--plot', default=None, help='write the PNG plot here')
     p.add_argument('--params', default=None, help='ROS 2 params YAML (default: the package '
@@ -441,7 +442,7 @@ def run(args: argparse.Namespace) -> int:
     params_file = str(Path(args.params) if args.params else default_params_path())
     flat = core_params.load_params_file(params_file, 'switching_controller')
     t2 = float(flat.get('controller.T2', 80.0))
-    duration = float(args.duration) if args.duration is not None else 1.25 * t2
+    duration = float(args.duration) if args.duration is not None else 1.5 * t2
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix='sim_run_'))
     log_dir.mkdir(parents=True, exist_ok=True)
     procs: dict[str, subprocess.Popen] = {}
