@@ -36,6 +36,7 @@ def test_colcon_build_installs_executables_and_ament_index(tmp_path):
             / 'twoview_servo_ros').is_file()
     params = inst / 'share' / 'twoview_servo_ros' / 'config' / 'twoview_servo.yaml'
     assert params.is_file()
+    assert (params.parent / 'fastdds_one_host.xml').is_file()  # share/ holds the DDS profile
     # run an installed executable as `ros2 run` would after sourcing the workspace
     site = next((inst / 'lib').glob('python3*/site-packages'))
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),

@@ -52,16 +52,22 @@ RANGES: dict[str, tuple[float, float]] = {
 PARAMS_FILE = 'twoview_servo.yaml'
 
 
-def default_params_path() -> Path | None:
-    """config/twoview_servo.yaml of the source tree, else of the installed share/ directory."""
-    src = Path(__file__).resolve().parents[2] / 'config' / PARAMS_FILE
+def config_path(name: str) -> Path | None:
+    """config/<name> of the source tree, else of the installed share/ directory."""
+    src = Path(__file__).resolve().parents[2] / 'config' / name
     if src.is_file():
         return src
     try:
         from ament_index_python.packages import get_package_share_directory
-        return Path(get_package_share_directory('twoview_servo_ros')) / 'config' / PARAMS_FILE
+        path = Path(get_package_share_directory('twoview_servo_ros')) / 'config' / name
     except Exception:  # noqa: BLE001 - no ament index outside a ROS install
         return None
+    return path if path.is_file() else None
+
+
+def default_params_path() -> Path | None:
+    """config/twoview_servo.yaml of the source tree, else of the installed share/ directory."""
+    return config_path(PARAMS_FILE)
 
 
 SECTIONS = {'controller': ControllerConfig, 'policy': PolicyConfig,

@@ -80,6 +80,7 @@ from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
 from ..core.params import configs_from_flat, default_params_path, load_params_file
 from ..core.switching import SwitchingController
+from ..dds import apply_one_host_profile
 
 # The targets printed next to the figures (the issue's acceptance figures).
 TARGETS = {
@@ -752,7 +753,9 @@ def _parse_cpus(spec: str, timing_cpu: int, allowed: set[int]) -> set[int]:
 
 def ros_env(args: argparse.Namespace) -> tuple[int, dict[str, str]]:
     """The domain id (``--domain-id``, else the environment, else the default) and the
-    environment of the node processes (localhost discovery, this checkout first on the path)."""
+    environment of the node processes (localhost discovery, this checkout first on the path,
+    the one-host DDS profile, which this process takes too: it publishes the images)."""
+    apply_one_host_profile(os.environ)
     domain = args.domain_id if args.domain_id is not None else int(
         os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN_ID))
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
@@ -977,6 +980,7 @@ def _ros_rate(ex: Any, rec: dict, publish: Callable[[int], int], rate: float,
             'latency_ms': stats(lat), 'latency_max_ms': float(max(lat)) if lat else math.nan,
             'max_backlog': int(max(backlog)) if backlog else 0,
             'hop_latency_ms': {k: stats(v)['median'] for k, v in hops.items()},
+            'hop_latency_p99_ms': {k: stats(v)['p99'] for k, v in hops.items()},
             'latency_first_third_ms': first, 'latency_last_third_ms': last,
             'latency_trend_ms_per_s': slope,
             'backlog_growing': bool(last > first + max(5.0, 0.5 * first)) if lat else False}
@@ -1321,8 +1325,9 @@ def print_table(r: dict) -> None:
                   f"{lat['median']:.1f} ms, p99 {lat['p99']:.1f} ms; dropped "
                   f"{rr['dropped_frames']}/{rr['published']}; max backlog {rr['max_backlog']}; "
                   f"trend {rr['latency_trend_ms_per_s']:+.2f} ms/s{tgt}")
-            print('  hops (median ms, as this process sees them): ' + ', '.join(
-                f'{k} {v:.1f}' for k, v in rr['hop_latency_ms'].items()))
+            print('  hops (median / p99 ms, as this process sees them): ' + ', '.join(
+                f'{k} {v:.1f} / {rr["hop_latency_p99_ms"][k]:.1f}'
+                for k, v in rr['hop_latency_ms'].items()))
         print('peak RSS MB: ' + ', '.join(f'{k} {v:.0f}' for k, v in ros['peak_rss_mb'].items()))
     elif ros:
         print(f"ROS: skipped ({ros.get('skipped')})")

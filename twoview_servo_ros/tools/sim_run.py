@@ -47,6 +47,7 @@ import numpy as np
 
 from ..core import params as core_params
 from ..core.params import default_params_path
+from ..dds import apply_one_host_profile
 from ..core.frames import Pose2D, ros_to_paper
 from ..core.metrics import summarise
 
@@ -96,6 +97,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _child_env() -> dict[str, str]:
+    """The node processes' environment. This process's own too gets the one-host DDS
+    profile first (its evaluator talks to the same nodes)."""
+    apply_one_host_profile(os.environ)
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[2])
     env['PYTHONPATH'] = os.pathsep.join(filter(None, [root, env.get('PYTHONPATH', '')]))
