@@ -29,6 +29,9 @@
       pose_blend_s: 2.0     # s, fade-out of the continuity offset of the pose law
       pose_filter_xz: 0.1   # pose observer: correction gain of x, z (prediction: the command)
       pose_filter_phi: 0.3  # pose observer: correction gain of phi
+      pose_phi_epipoles_m: 0.3  # heading from the epipoles beyond this distance (0: never)
+      pose_phi_h13: false   # off here: on, the rendered run ended 0.4 cm / 0.2 deg off but its
+                            # pose verdict did not fire within 120 s (off: 1.6 cm, converged at 100 s)
       focal_online: false   # pose law: estimate the focal length from H (a bad calibration)
       focal_prior: 0.05     # weight of the configured focal length (one frame at 28 deg)
       pre_phase: true

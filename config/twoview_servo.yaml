@@ -28,6 +28,8 @@
       pose_blend_s: 2.0     # s, fade-out of the continuity offset of the pose law
       pose_filter_xz: 0.1   # pose observer: correction gain of x, z (prediction: the command)
       pose_filter_phi: 0.3  # pose observer: correction gain of phi
+      pose_phi_epipoles_m: 0.3  # heading from the epipoles beyond this distance (0: never)
+      pose_phi_h13: true    # heading from h13 near the goal (within about pose_e0_m)
       focal_online: false   # pose law: estimate the focal length from H (a bad calibration)
       focal_prior: 0.05     # weight of the configured focal length (one frame at 28 deg)
       pre_phase: true

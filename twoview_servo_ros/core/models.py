@@ -62,17 +62,19 @@ def fundamental(pose: Pose2D, alpha_x: float, alpha_y: float | None = None) -> n
     return F / np.linalg.norm(F)
 
 
-def pose_from_homography(H: np.ndarray, alpha_x: float, d_over_nz: float = 1.0
-                         ) -> tuple[float, float, float]:
+def pose_from_homography(H: np.ndarray, alpha_x: float, d_over_nz: float = 1.0,
+                         phi: float | None = None) -> tuple[float, float, float]:
     """(x, z, phi) of the robot from H under ``n_x = 0`` (plane facing the target camera).
 
     With ``n_x = 0``, eq. 9 gives ``h11 = cos(phi)`` and ``h31 = -sin(phi) / alpha_x``, and
     rotating ``(h13 / alpha_x - sin phi, h33 - cos phi)`` by ``phi`` gives ``(x, z) n_z / d_pi``;
     ``d_over_nz`` (the configured ``d_pi / n_z``) scales it to metres. With the default 1 the
     position is in units of ``d_pi / n_z``: its direction (psi) does not depend on the scale.
+    ``phi`` given (e.g. from the epipoles) replaces the heading H implies.
     """
     H = np.asarray(H, float)
-    phi = math.atan2(-alpha_x * H[2, 0], H[0, 0])
+    if phi is None:
+        phi = math.atan2(-alpha_x * H[2, 0], H[0, 0])
     c, s = math.cos(phi), math.sin(phi)
     a = H[0, 2] / alpha_x - s
     b = H[2, 2] - c

@@ -171,7 +171,10 @@ class SwitchingController:
     def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
         m = self._filter(Measurement.from_geometry(t, g))
         self._update_rho(m)
-        self.hom.observe(t, m, *self.last_cmd)
+        # the epipoles mean something where F explains clearly more matches than H (the
+        # inliers policy's own test); in a planar scene F is degenerate
+        structure = g.f_inliers >= (1 + self.policy.inlier_margin) * max(g.h_inliers, 1)
+        self.hom.observe(t, m, *self.last_cmd, structure=structure)
         # psi is measured with the source of the law in force (re-read after a switch below)
         self.hom.update_psi(t, *self._psi(m, self.delta))
         if self.t0 is None:
