@@ -197,13 +197,13 @@ def _within(s, pos_m=0.05, phi_deg=1.0):
 def test_switching_mixed_with_pixel_noise():
     """sigma = 1 px on both images (the target's noise is frozen in, as with a real target
     image), seeds 0-2 of every paper start. The rate is the claim: `twoview-servo sweep`
-    measures about 88 % of random starts within 5 cm and 1 deg; a failure there is a lateral
-    residual the end phase gives up on (the pose from H is a few cm off laterally), not a
-    runaway, so every run must still end within 10 cm and 5 deg."""
+    measures 96.5 % of random starts within 5 cm and 1 deg (all 12 here); a failure there is
+    a lateral residual the end phase gives up on, not a runaway, so every run must still end
+    within 10 cm and 5 deg."""
     runs = {(st, seed): _run(st, scene='mixed', noise_px=1.0, seed=seed)
             for st in STARTS for seed in (0, 1, 2)}
     errs = {k: s['final_error'] for k, s in runs.items()}
-    assert sum(_within(s) for s in runs.values()) >= 10, errs
+    assert sum(_within(s) for s in runs.values()) >= 11, errs
     assert all(_within(s, 0.10, 5.0) for s in runs.values()), errs
 
 
