@@ -409,8 +409,9 @@ class PoseHomographyController(HomographyController):
         position inherits its error times ``d_pi`` (``x n_z / d_pi = h13 / alpha - sin phi``:
         1 deg is 14 cm at 8 m). So the heading comes instead from
         - the epipoles, ``phi = atan(e_cx / alpha) - atan(e_tx / alpha)`` (eq. 3), while F is
-          valid, the scene has ``structure`` off the plane, and the goal is beyond ``pose_phi_epipoles_m`` (blended in over one more such
-          distance; nearer, the short baseline makes the epipoles unstable, as the paper says);
+          valid, the scene has ``structure`` off the plane, and the goal is beyond
+          ``pose_phi_epipoles_m`` (blended in over one more such distance; nearer, the short
+          baseline makes the epipoles unstable, as the paper says);
         - ``h13`` near the goal (``pose_phi_h13``): there ``h13 = alpha (sin phi + (x cos phi +
           z sin phi) / (d_pi / n_z))`` is mostly rotation, the small translation term taken from
           the observer; weight ``e0^2 / (e^2 + e0^2)`` with ``e0 = pose_e0_m``.
