@@ -14,6 +14,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from . import one_blas_thread
 from .core.frames import Pose2D
 from .core.metrics import success
 from .core.params import configs_from_flat, default_params_path, load_params_file
@@ -177,10 +178,7 @@ def cmd_sweep(args) -> int:
     workers = max(1, min(args.workers, os.cpu_count() or 1))
     if workers > 1:
         import multiprocessing as mp
-        # One BLAS/OpenMP thread per worker: the fits are small matrices, and two workers that
-        # each spin a thread pool on two cores ran 9x slower than this.
-        for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
-            os.environ.setdefault(var, '1')
+        one_blas_thread()  # the spawned workers inherit it before they import numpy
         with mp.get_context('spawn').Pool(workers) as pool:
             for i, r in enumerate(pool.imap(_run_one, jobs)):
                 results.append(r.summary)

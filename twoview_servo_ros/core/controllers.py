@@ -19,6 +19,7 @@ from typing import Optional
 
 import numpy as np
 
+from .frames import wrap_angle
 from .geometry_types import TwoViewGeometry
 from .models import focal_evidence, pose_from_homography
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
@@ -73,9 +74,9 @@ class ControllerConfig:
     pose_blend_s: float = 2.0
     pose_filter_xz: float = 0.1
     pose_filter_phi: float = 0.3
-    focal_online: bool = False
     pose_phi_epipoles_m: float = 0.3
     pose_phi_h13: bool = True
+    focal_online: bool = False
     focal_prior: float = 0.05
     converge_pose_m: float = 0.01
     converge_phi_deg: float = 0.25
@@ -93,13 +94,14 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
     """Cross-field checks; returns the reasons a configuration is rejected (empty if fine)."""
     errs = []
     for name in ('T2', 'k_c', 'k_t', 'k_13', 'k_33', 'rho', 'rho_min', 'blend_s',
-                 'pose_gamma', 'pose_k', 'pose_h', 'pose_e0_m', 'pose_blend_s',
+                 'pose_gamma', 'pose_k', 'pose_h', 'pose_e0_m', 'pose_blend_s', 'focal_prior',
                  'converge_pose_m', 'converge_phi_deg', 'horizon_min_s',
                  'converge_h13_px', 'converge_h33'):
         v = getattr(c, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             errs.append(f'{name} must be a positive finite number, got {v!r}')
-    for name in ('T1', 'e_singular_px', 'converge_hold_s', 'epipolar_increment', 'psi_min_deg'):
+    for name in ('T1', 'e_singular_px', 'converge_hold_s', 'epipolar_increment', 'psi_min_deg',
+                 'pose_phi_epipoles_m'):
         v = getattr(c, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             errs.append(f'{name} must be a non-negative finite number, got {v!r}')
@@ -124,9 +126,6 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
     for name in ('focal_online', 'pose_phi_h13'):
         if not isinstance(getattr(c, name), (bool, np.bool_)):
             errs.append(f'{name} must be a bool, got {getattr(c, name)!r}')
-    if not (math.isfinite(c.pose_phi_epipoles_m) and c.pose_phi_epipoles_m >= 0):
-        errs.append(f'pose_phi_epipoles_m must be >= 0 (0: never), '
-                    f'got {c.pose_phi_epipoles_m!r}')
     for name in ('pose_filter_xz', 'pose_filter_phi'):
         if not (0.0 < getattr(c, name) <= 1.0):
             errs.append(f'{name} must be in (0, 1], got {getattr(c, name)!r}')
@@ -153,11 +152,6 @@ class Measurement:
         f_ok = bool(g.f_valid and math.isfinite(g.e_cx) and math.isfinite(g.e_tx))
         h_ok = bool(g.h_valid and np.isfinite(g.H).all() and g.h33 > 0)
         return cls(t, g.e_cx, g.e_tx, g.h13, g.h33, np.asarray(g.H, float), f_ok, h_ok)
-
-
-def _wrap(angle: float) -> float:
-    """The angle in (-pi, pi]."""
-    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 class _Tracker:
@@ -398,7 +392,7 @@ class PoseHomographyController(HomographyController):
             self._obs = meas
             return
         x, z, phi = self._obs
-        dphi = math.atan2(math.sin(meas[2] - phi), math.cos(meas[2] - phi))
+        dphi = wrap_angle(meas[2] - phi)
         kx, kp = c.pose_filter_xz, c.pose_filter_phi
         self._obs = (x + kx * (meas[0] - x), z + kx * (meas[1] - z), phi + kp * dphi)
 
@@ -424,12 +418,12 @@ class PoseHomographyController(HomographyController):
         if c.pose_phi_epipoles_m > 0 and m.f_valid and structure:
             wgt = min(max(math.hypot(x, z) / c.pose_phi_epipoles_m - 1.0, 0.0), 1.0)
             if wgt > 0:
-                phi += wgt * _wrap(math.atan(m.e_cx / a) - math.atan(m.e_tx / a) - phi)
+                phi += wgt * wrap_angle(math.atan(m.e_cx / a) - math.atan(m.e_tx / a) - phi)
         if c.pose_phi_h13 and self._obs is not None:
             ox, oz, op = self._obs
             e2, e02 = ox * ox + oz * oz, c.pose_e0_m ** 2
             s13 = m.h13 / a - (ox * math.cos(op) + oz * math.sin(op)) / c.d_over_nz
-            phi += e02 / (e2 + e02) * _wrap(math.asin(min(max(s13, -1.0), 1.0)) - phi)
+            phi += e02 / (e2 + e02) * wrap_angle(math.asin(min(max(s13, -1.0), 1.0)) - phi)
         return pose_from_homography(m.H, a, c.d_over_nz, phi=phi)
 
     def _update_focal(self, H: np.ndarray) -> None:
@@ -493,7 +487,7 @@ class PoseHomographyController(HomographyController):
         e = math.hypot(x, z)
         # unicycle frame: X = z (forward), Y = -x (left), heading phi; goal at the origin
         theta = math.atan2(x, -z) if e > 0 else 0.0  # bearing of the goal from the robot
-        a = math.atan2(math.sin(theta - phi), math.cos(theta - phi))
+        a = wrap_angle(theta - phi)
         # v = gamma e cos(a) is the goal's distance along the heading: well conditioned at
         # any e. The bearing is not: near the goal it is mostly noise, and a lateral residual
         # there asks for a heading the robot cannot use (the goal beside it), so the steering
@@ -511,7 +505,7 @@ class PoseHomographyController(HomographyController):
         th_line = theta - math.pi if theta > math.pi / 2 else (
             theta + math.pi if theta <= -math.pi / 2 else theta)
         th_s = sw * th_line
-        a_s = math.atan2(math.sin(th_s - phi), math.cos(th_s - phi))
+        a_s = wrap_angle(th_s - phi)
         sinc = math.sin(a_s) / a_s if abs(a_s) > 1e-9 else 1.0
         v = c.pose_gamma * e * math.cos(a)
         w = c.pose_k * a_s + c.pose_gamma * math.cos(a_s) * sinc * (a_s + c.pose_h * th_s)

@@ -224,15 +224,13 @@ class FeatureMatcher:
             # strongest first, ties by position (lexsort is stable): a deterministic order
             order = np.lexsort((pts[:, 0], pts[:, 1], -resp))[:c.n_features]
             return pts[order], desc[order]
-        else:
-            kps = self._select(list(self._detector.detect(grey, None)), grey.shape)
-            if not kps:
-                return np.zeros((0, 2), np.float32), None
-            kps, desc = self._detector.compute(grey, kps)
-            if desc is None or len(kps) == 0:
-                return np.zeros((0, 2), np.float32), None
-        pts = cv2.KeyPoint_convert(kps).astype(np.float32).reshape(-1, 2)
-        return pts, desc
+        kps = self._select(list(self._detector.detect(grey, None)), grey.shape)
+        if not kps:
+            return np.zeros((0, 2), np.float32), None
+        kps, desc = self._detector.compute(grey, kps)
+        if desc is None or len(kps) == 0:
+            return np.zeros((0, 2), np.float32), None
+        return cv2.KeyPoint_convert(kps).astype(np.float32).reshape(-1, 2), desc
 
     def _select(self, kps: list, shape: tuple[int, ...]) -> list:
         """Keep the strongest ``n_features`` keypoints, spread over the grid, in a fixed order."""

@@ -117,6 +117,10 @@ class SwitchingController:
         return float('nan'), ''
 
     # ----------------------------------------------------------------- selection policy
+    def _f_explains_more(self, g: TwoViewGeometry) -> bool:
+        """F explains clearly more matches than H (``inlier_margin``): depth off the plane."""
+        return g.f_inliers >= (1 + self.policy.inlier_margin) * g.h_inliers
+
     def _policy_choice(self, tau: float, g: TwoViewGeometry, m: Measurement) -> int:
         p = self.policy
         if p.name == 'epipolar':
@@ -127,7 +131,7 @@ class SwitchingController:
             n = sum(1 for ts in p.schedule_s if tau >= ts)
             return p.schedule_start if n % 2 == 0 else 1 - p.schedule_start
         if p.name == 'inliers':
-            return EPIPOLAR if g.f_inliers >= (1 + p.inlier_margin) * g.h_inliers else HOMOGRAPHY
+            return EPIPOLAR if self._f_explains_more(g) else HOMOGRAPHY
         if p.name == 'parallax':
             return EPIPOLAR if g.parallax_px >= p.parallax_px else HOMOGRAPHY
         # epipole_jump (the paper's real experiment): epipolar until the epipoles jump
@@ -171,10 +175,9 @@ class SwitchingController:
     def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
         m = self._filter(Measurement.from_geometry(t, g))
         self._update_rho(m)
-        # the epipoles mean something where F explains clearly more matches than H (the
-        # inliers policy's own test); in a planar scene F is degenerate
-        structure = g.f_inliers >= (1 + self.policy.inlier_margin) * max(g.h_inliers, 1)
-        self.hom.observe(t, m, *self.last_cmd, structure=structure)
+        # the epipoles mean something where the scene has depth off the plane; in a planar
+        # scene F is degenerate (observe() reads it only with H valid, so h_inliers > 0)
+        self.hom.observe(t, m, *self.last_cmd, structure=self._f_explains_more(g))
         # psi is measured with the source of the law in force (re-read after a switch below)
         self.hom.update_psi(t, *self._psi(m, self.delta))
         if self.t0 is None:

@@ -47,9 +47,9 @@ import numpy as np
 
 from ..core import params as core_params
 from ..core.params import default_params_path
-from ..dds import apply_one_host_profile
 from ..core.frames import Pose2D, ros_to_paper
 from ..core.metrics import summarise
+from ..dds import apply_one_host_profile
 
 CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
 _FLOAT = r'([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)'
