@@ -32,7 +32,9 @@
       pose_phi_epipoles_m: 0.3  # heading from the epipoles beyond this distance (0: never)
       pose_phi_h13: false   # off here: on, the rendered run ended 0.4 cm / 0.2 deg off but its
                             # pose verdict did not fire within 120 s (off: 1.6 cm, converged at 100 s)
-      focal_online: false   # pose law: estimate the focal length from H (a bad calibration)
+      focal_online: false   # off here: the simulated camera's focal length is exact; on, the
+                            # rendered run ended 0.7 cm off but converged only at 115 s (of 120)
+      focal_band: 0.15      # a longer focal estimate is used once it is 15 % long (focal_online)
       focal_prior: 0.05     # weight of the configured focal length (one frame at 28 deg)
       pre_phase: true
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch

@@ -30,8 +30,9 @@
       pose_filter_phi: 0.3  # pose observer: correction gain of phi
       pose_phi_epipoles_m: 0.3  # heading from the epipoles beyond this distance (0: never)
       pose_phi_h13: true    # heading from h13 near the goal (within about pose_e0_m)
-      focal_online: false   # pose law: estimate the focal length from H (a bad calibration)
+      focal_online: true    # pose law: estimate the focal length from H (a bad calibration)
       focal_prior: 0.05     # weight of the configured focal length (one frame at 28 deg)
+      focal_band: 0.15      # use the estimate only once it is over 15 % off (noise reads 3-7 %)
       pre_phase: true
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late

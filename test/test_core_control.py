@@ -197,7 +197,7 @@ def _within(s, pos_m=0.05, phi_deg=1.0):
 def test_switching_mixed_with_pixel_noise():
     """sigma = 1 px on both images (the target's noise is frozen in, as with a real target
     image), seeds 0-2 of every paper start. The rate is the claim: `twoview-servo sweep`
-    measures 96.5 % of random starts within 5 cm and 1 deg (all 12 here); a failure there is
+    measures 96.0 % of random starts within 5 cm and 1 deg (all 12 here); a failure there is
     a lateral residual the end phase gives up on, not a runaway, so every run must still end
     within 10 cm and 5 deg."""
     runs = {(st, seed): _run(st, scene='mixed', noise_px=1.0, seed=seed)
@@ -209,11 +209,12 @@ def test_switching_mixed_with_pixel_noise():
 
 def test_other_scenes_with_pixel_noise():
     """Planar scene: every seed within 5 cm / 1 deg. General scene (no dominant plane, so
-    the pose from H is biased): 3 of 4 seeds; the fourth turned the scene out of view."""
+    the pose from H is biased; measured 0.8-1.5 cm over seeds 0-3, 0.7-2.5 cm over 4-7):
+    every seed within 5 cm / 1 deg too."""
     planar = [_run((-2, -10, -20), scene='planar', noise_px=1.0, seed=k) for k in (0, 1)]
     general = [_run((-2, -10, -20), scene='general', noise_px=1.0, seed=k) for k in range(4)]
     assert all(_within(s) for s in planar), [s['final_error'] for s in planar]
-    assert sum(_within(s) for s in general) >= 3, [s['final_error'] for s in general]
+    assert all(_within(s) for s in general), [s['final_error'] for s in general]
 
 
 def test_focal_length_too_long_still_converges():
@@ -225,15 +226,42 @@ def test_focal_length_too_long_still_converges():
 
 @pytest.mark.parametrize('focal, start', [(0.75, (-2, -10, -20)), (0.75, (1, -3, 0)),
                                           (1.25, (1, -3, 0))])
-def test_focal_length_25_percent_off_with_online_focal(focal, start):
-    """With ``focal_online`` the pose law estimates the focal length from H; the runs that a
-    25 % error breaks without it (21 cm / 11 deg, 10 cm / 26 deg, 49 cm) end within 2 cm and
-    0.2 deg, and the estimate lands within 1 % of the true ratio."""
-    r = run_synthetic(SynthConfig(start=P(*start), scene='mixed', focal_scale=focal,
-                                  controller=ControllerConfig(focal_online=True)))
+def test_focal_length_25_percent_off_converges(focal, start):
+    """The defaults estimate the focal length from H (``focal_online``); the runs that a 25 %
+    error breaks without it (21 cm / 11 deg, 10 cm / 26 deg, 49 cm) end within 1 cm and
+    0.2 deg, converged, and the estimate lands within 1 % of the true ratio."""
+    r = run_synthetic(SynthConfig(start=P(*start), scene='mixed', focal_scale=focal))
     e = r.summary['final_error']
-    assert e['position_m'] <= 0.02 and e['phi_deg'] <= 0.2, e
+    assert r.summary['converged'] and e['position_m'] <= 0.01 and e['phi_deg'] <= 0.2, e
     assert r.rows[-1]['focal_scale'] == pytest.approx(focal, rel=0.01)
+
+
+def _focal_after(scale, degs, band=0.1):
+    """focal_scale of a pose law fed the exact H of a camera ``scale`` times the configured
+    focal length, at headings ``degs`` (one frame each, 1 s apart)."""
+    from twoview_servo_ros.core.controllers import PoseHomographyController
+    c = PoseHomographyController(ControllerConfig(focal_band=band), A)
+    for k, deg in enumerate(degs):
+        H = homography(P(-1.0, -6.0, deg), np.array([0.0, 0.0, -1.0]), 8.0, A * scale)
+        c.observe(float(k), Measurement(float(k), h13=H[0, 2], h33=H[2, 2], H=H,
+                                        h_valid=True), 0.0, 0.0)
+    return c.focal_scale
+
+
+def test_focal_estimate_is_used_on_the_safe_side():
+    """A focal length estimated shorter than the configured one is used as it is; a longer
+    one only once it is more than ``focal_band`` long (noise alone reads a correct one up to
+    7 % long, and a focal length used too short destabilises the posture law), and from then
+    on; ``focal_band: 0`` uses the estimate on both sides."""
+    degs = [-20.0, -15.0, 15.0, 20.0] * 100
+    assert _focal_after(1.05, degs) == 1.0
+    assert _focal_after(1.25, degs) == pytest.approx(1.25, rel=0.02)
+    assert _focal_after(0.95, degs) == pytest.approx(0.95, rel=0.01)
+    assert _focal_after(0.75, degs) == pytest.approx(0.75, rel=0.02)
+    assert _focal_after(1.05, degs, band=0.0) == pytest.approx(1.05, rel=0.01)
+    assert _focal_after(1.25, degs[:2]) == 1.0  # too little evidence yet: the configured one
+    with pytest.raises(ValueError, match='focal_band'):
+        ControllerConfig(focal_band=-0.1)
 
 
 def test_paper_homography_law_still_available():

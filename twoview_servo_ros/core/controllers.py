@@ -29,6 +29,12 @@ HOMOGRAPHY = 0  # delta = 0
 NO_MODEL = -1
 
 
+# The focal estimate (``focal_online``) is used once its evidence is this many times the
+# configured value's weight (``focal_prior``): ten frames at 28 deg; an approach gathers
+# hundreds.
+FOCAL_LATCH_EVIDENCE = 10.0
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Gains and timing of both controllers (one source: config/*.yaml, `controller` keys).
@@ -76,8 +82,9 @@ class ControllerConfig:
     pose_filter_phi: float = 0.3
     pose_phi_epipoles_m: float = 0.3
     pose_phi_h13: bool = True
-    focal_online: bool = False
+    focal_online: bool = True
     focal_prior: float = 0.05
+    focal_band: float = 0.15
     converge_pose_m: float = 0.01
     converge_phi_deg: float = 0.25
     converge_h13_px: float = 2.0
@@ -101,7 +108,7 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             errs.append(f'{name} must be a positive finite number, got {v!r}')
     for name in ('T1', 'e_singular_px', 'converge_hold_s', 'epipolar_increment', 'psi_min_deg',
-                 'pose_phi_epipoles_m'):
+                 'pose_phi_epipoles_m', 'focal_band'):
         v = getattr(c, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             errs.append(f'{name} must be a non-negative finite number, got {v!r}')
@@ -363,6 +370,7 @@ class PoseHomographyController(HomographyController):
         self._reverse = False
         self.blend_s = config.pose_blend_s
         self._focal_num = self._focal_den = 0.0
+        self._focal_latched = False
 
     def observe(self, t: float, m: Measurement, v: float, w: float,
                 structure: bool = False) -> None:
@@ -438,22 +446,39 @@ class PoseHomographyController(HomographyController):
         units of ``g^4`` (one frame at ``phi`` = 28 deg weighs 0.05); the estimate is kept
         within a factor of 2 of it.
 
-        Off by default: measured at sigma = 1 px in the mixed scene, the estimate of a correct
-        focal length comes out 3-7 % long (the far frames, at large |phi|, weigh most and fit
-        worst), and the lateral position's sensitivity to it, ``d_pi (s - 1/s) sin(phi)``,
-        made 21 of 60 sweep runs fail that pass without it. For a camera known to be badly
-        calibrated (noise-free, 25 % off: every paper start within 1.5 cm with it).
+        A frame that alone puts the focal length beyond a factor of 2 is skipped (a bad H
+        weighs most: its weight grows with its ``h31``). Until the evidence is
+        ``FOCAL_LATCH_EVIDENCE`` times the prior's weight, the configured value is used.
+
+        Then the estimate is used on the side where it is safe to be wrong. A true focal length
+        SHORTER than configured destabilises the posture law near the goal already at 10 %
+        (mixed scene, noise-free: x0.9 ended 4-9 cm and up to 30 deg off without the
+        estimate); a longer one, up to about 15 %, costs a few mm. Noise alone reads a correct
+        focal length from 4 % short to 7 % long (40 runs at sigma = 1 px: the far frames at
+        large |phi| weigh most and fit worst, and the target image's noise is frozen into every
+        H; used on both sides, that made 21 of 60 sweep runs fail). So a shorter estimate is
+        used as it is (a correct camera read 4 % short then looks 4 % long: the harmless
+        side), a longer one only once it is more than ``focal_band`` (15 %) long, and from then
+        on (latched). Noise-free, every paper start then ends within 1.3 cm from x0.75 to
+        x1.25. ``focal_band: 0`` always uses the estimate.
         """
         if not self.cfg.focal_online:
             return
         num, den = focal_evidence(H, self.alpha)
-        if not (math.isfinite(num) and math.isfinite(den)):
+        if not (math.isfinite(num) and math.isfinite(den) and den > 0):
             return
+        if not 0.25 * den <= num <= 4.0 * den:
+            return  # this frame alone puts the focal length beyond 2x: a bad H, not evidence
         self._focal_num += num
         self._focal_den += den
         p = self.cfg.focal_prior
         q = (self._focal_num + p) / (self._focal_den + p)
-        self.focal_scale = math.sqrt(min(max(q, 0.25), 4.0))
+        s = math.sqrt(min(max(q, 0.25), 4.0))
+        if self._focal_den < FOCAL_LATCH_EVIDENCE * p:
+            return
+        if s > 1.0 + self.cfg.focal_band:
+            self._focal_latched = True
+        self.focal_scale = s if self._focal_latched else min(s, 1.0)
 
     def pose(self, m: Measurement) -> tuple[float, float, float]:
         if self._obs is not None:
