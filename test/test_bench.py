@@ -7,6 +7,7 @@ import json
 import math
 import os
 
+import numpy as np
 import pytest
 
 
@@ -100,6 +101,22 @@ def test_ros_figures(result):
         assert r['geometry'] > 0 and r['commands'] > 0
         assert r['published'] >= r['geometry']
     assert all(c == 0 for c in ros['exit_codes'].values()), ros['exit_codes']
+    st = ros['machine_stalls']
+    assert set(st['cores']) == {str(c) for c in ros['cpus']}
+    assert st['longest_ms'] >= 0.0 and st['stalls_per_s'] >= 0.0
+
+
+def test_stall_probe_counts_the_gaps_of_its_clock():
+    """A clock that jumps 30 ms once and 5 ms once in a 1 s probe: one stall over 10 ms, the
+    longest 30 ms, 3.5 % of the time lost (the gaps over 1 ms)."""
+    steps = [1e-4] * 3000 + [0.0301] + [1e-4] * 3000 + [0.0051] + [1e-4] * 4000
+    ticks = iter(np.cumsum([0.0] + steps))
+    cpu = min(os.sched_getaffinity(0))
+    out = bench.stall_probe({cpu}, 1.0, clock=lambda: next(ticks))
+    c = out['cores'][str(cpu)]
+    assert c['stalls_per_s'] == 1.0 and out['stalls_per_s'] == 1.0
+    assert c['longest_ms'] == pytest.approx(30.1, abs=0.05)
+    assert c['lost_pct'] == pytest.approx(3.52, abs=0.02)
 
 
 def test_approach_poses_end_near_the_target():

@@ -27,7 +27,9 @@ What is measured (all in one run, so the figures share the machine's load):
    where the model is valid, and the fraction of valid frames. ``final_error_m`` is the
    final distance to the target of a closed loop run with each configuration: ``--loop sim``
    runs it in the PyBullet world in this process (10 Hz camera, the core objects the nodes
-   use), ``--loop synth`` in the synthetic point loop (``core.synthetic``) with each
+   use, the controller of ``--loop-params``, by default config/sim_demo.yaml: the tuning the
+   demo runs the rendered scene with, both configurations under it), ``--loop synth`` in the
+   synthetic point loop (``core.synthetic``) with each
    configuration's estimator settings and, as pixel noise, the median RMS Sampson residual
    its matches had on the bench frames.
 4. ROS: ``feature_matcher``, ``model_estimator`` and ``switching_controller`` (autostart,
@@ -35,7 +37,9 @@ What is measured (all in one run, so the figures share the machine's load):
    camera_info at each ``--rates`` value and measures the latency from the image stamp to the
    arrival of the cmd_vel that carries it, the frames without a geometry (dropped), the
    backlog (frames published after the one a cmd_vel answers, when it arrives), the latency
-   trend, and each node's peak RSS (VmHWM).
+   trend, and each node's peak RSS (VmHWM). Before the nodes start, a bare busy loop on each
+   of their cores measures how often and how long this machine takes the CPU away (stalls
+   over 10 ms; under a virtual machine, the hypervisor's): no pipeline's p99 beats that.
 5. Simulator: render fps at 640x480 and 320x240 (TinyRenderer, one core) and the real-time
    factor of physics + rendering with a 10 Hz camera.
 
@@ -78,7 +82,7 @@ from ..core.estimation import EstimatorConfig, TwoViewEstimator
 from ..core.features import FeatureMatcher, to_grey
 from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
-from ..core.params import configs_from_flat, default_params_path, load_params_file
+from ..core.params import config_path, configs_from_flat, default_params_path, load_params_file
 from ..core.switching import SwitchingController
 from ..dds import apply_one_host_profile
 
@@ -96,6 +100,7 @@ LOAD_TARGETS = {
     'latency_p99_ms': 1000.0,        # image stamp -> cmd_vel, bounded
 }
 START = Pose2D(1.0, -3.0, 0.0)
+SIM_LOOP_PARAMS = 'sim_demo.yaml'  # the rendered loop runs the demo's tuning (README)
 CAMERA_HZ = 10.0
 STAGES = ('image_conversion', 'detect_describe', 'match', 'F', 'H', 'estimate_other',
           'controller', 'message_encoding')
@@ -131,8 +136,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--loop', choices=('sim', 'synth', 'none'), default=None,
                    help='closed loop for final_error_m (default sim, quick synth)')
     p.add_argument('--loop-duration', type=float, default=None,
-                   help='simulated seconds of the closed loop (default 1.25 controller.T2, '
-                   'quick 10)')
+                   help='simulated seconds of the closed loop (default 1.5 controller.T2, as '
+                   'sim and synth; quick 10)')
+    p.add_argument('--loop-params', default=None,
+                   help='params YAML of the closed loop (default: config/sim_demo.yaml, made '
+                   'for the rendered scene, with --loop sim; the --params file with synth)')
     p.add_argument('--no-ros', action='store_true', help='skip the ROS measurements')
     p.add_argument('--rates', type=float, nargs='+', default=[30.0, 60.0],
                    help='image rates (Hz) for the ROS measurements')
@@ -201,6 +209,43 @@ def pin(cpus: set[int]) -> None:
     """Pin this process (and OpenCV's thread pool) to ``cpus``."""
     os.sched_setaffinity(0, cpus)
     cv2.setNumThreads(len(cpus))
+
+
+def stall_probe(cpus: set[int], seconds: float = 3.0, floor_ms: float = 10.0,
+                clock: Callable[[], float] = time.perf_counter) -> dict[str, Any]:
+    """How often this machine stops a bare busy loop: the floor under any latency tail here.
+
+    For ``seconds`` on each core in turn, a loop that only reads the clock records every gap
+    over 1 ms: the scheduler (or the hypervisor under a virtual machine) took the core away.
+    Per core: ``stalls_per_s`` (gaps over ``floor_ms``), ``longest_ms`` and ``lost_pct`` (the
+    share of the time in gaps over 1 ms). A pipeline whose frame needs the CPU for ``T`` ms
+    on a machine that stalls ``n`` times a second for up to ``L`` ms sees about ``n T``
+    of its frames delayed by up to ``L``.
+    """
+    own = os.sched_getaffinity(0)
+    out: dict[str, Any] = {'seconds_per_core': seconds, 'floor_ms': floor_ms, 'cores': {}}
+    try:
+        for c in sorted(cpus):
+            os.sched_setaffinity(0, {c})
+            gaps = []
+            last = clock()
+            end = last + seconds
+            while last < end:
+                now = clock()
+                if now - last > 1e-3:
+                    gaps.append(now - last)
+                last = now
+            g = np.array(gaps) * 1e3
+            out['cores'][str(c)] = {
+                'stalls_per_s': float(np.sum(g > floor_ms)) / seconds,
+                'longest_ms': float(g.max()) if g.size else 0.0,
+                'lost_pct': float(g.sum()) / (10.0 * seconds)}
+    finally:
+        os.sched_setaffinity(0, own)
+    cores = out['cores'].values()
+    out['stalls_per_s'] = max((c['stalls_per_s'] for c in cores), default=0.0)
+    out['longest_ms'] = max((c['longest_ms'] for c in cores), default=0.0)
+    return out
 
 
 def approach_poses(n: int, start: Pose2D = START, s_end: float = 0.97) -> list[Pose2D]:
@@ -902,8 +947,12 @@ def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamer
     from .sim_run import stop_children
 
     domain, env = ros_env(args)
+    stalls = stall_probe(cpus, 1.0 if args.quick else 3.0)
+    log(f"machine stalls: {stalls['stalls_per_s']:.1f}/s over {stalls['floor_ms']:g} ms, "
+        f"longest {stalls['longest_ms']:.0f} ms")
     procs = start_nodes(params_file, camera, cpus, env)
-    out: dict[str, Any] = {'domain_id': domain, 'cpus': sorted(cpus), 'rates': []}
+    out: dict[str, Any] = {'domain_id': domain, 'cpus': sorted(cpus), 'rates': [],
+                           'machine_stalls': stalls}
     rig: Optional[RosRig] = None
     try:
         rig = RosRig(domain, camera, frames_rgb)
@@ -1216,25 +1265,28 @@ def _run(args: argparse.Namespace) -> int:
             log('profiling')
             results['profile'] = {p.name: profile_pipeline(p, msgs, configs, camera)
                                   for p in (ours, base)}
-        dur = args.loop_duration or (10.0 if quick else 1.25 * configs['controller'].T2)
+        loop_file = str(args.loop_params or (config_path(SIM_LOOP_PARAMS) if loop == 'sim'
+                                             else params_file))
+        loop_cfg = configs_from_flat(load_params_file(loop_file))
+        dur = args.loop_duration or (10.0 if quick else 1.5 * loop_cfg['controller'].T2)
         if loop == 'sim':
-            log(f'closed loop in the simulator, {dur:g} s each')
-            loops = {'ours': sim_loop(world, ours, configs, dur),
-                     'baseline': sim_loop(world, base, configs, dur)}
+            log(f'closed loop in the simulator, {dur:g} s each, {Path(loop_file).name}')
+            loops = {'ours': sim_loop(world, ours, loop_cfg, dur),
+                     'baseline': sim_loop(world, base, loop_cfg, dur)}
         elif loop == 'synth':
             noise = {k: res[k]['accuracy']['f_residual_px_median'] for k in res}
             noise = {k: v if math.isfinite(v) else 1.0 for k, v in noise.items()}
             base_est = dataclasses.replace(configs['estimator'], **BASELINE_ESTIMATOR)
-            loops = {'ours': synth_loop(configs, configs['estimator'], noise['ours'], dur,
+            loops = {'ours': synth_loop(loop_cfg, configs['estimator'], noise['ours'], dur,
                                         args.scene),
-                     'baseline': synth_loop(configs, base_est, noise['baseline'], dur,
+                     'baseline': synth_loop(loop_cfg, base_est, noise['baseline'], dur,
                                             args.scene)}
         else:
             loops = {}
         results['final_error_m'] = {k: loops[k]['final_error_m'] if loops else math.nan
                                     for k in ('ours', 'baseline')}
         results['closed_loop'] = {'kind': loop, 'duration_s': dur, 'start': list(START),
-                                  **loops}
+                                  'params': loop_file, **loops}
         if not args.no_sim:
             log('simulator fps / real-time factor')
             results['sim'] = sim_figures(args.scene, args.seed, poses,
@@ -1329,6 +1381,14 @@ def print_table(r: dict) -> None:
                 f'{k} {v:.1f} / {rr["hop_latency_p99_ms"][k]:.1f}'
                 for k, v in rr['hop_latency_ms'].items()))
         print('peak RSS MB: ' + ', '.join(f'{k} {v:.0f}' for k, v in ros['peak_rss_mb'].items()))
+        st = ros.get('machine_stalls')
+        if st:
+            line = (f"machine stalls (a bare busy loop, before the nodes started): "
+                    f"{st['stalls_per_s']:.1f}/s over {st['floor_ms']:g} ms, longest "
+                    f"{st['longest_ms']:.0f} ms")
+            if st['longest_ms'] > T['ros_latency_p99_ms']:
+                line += ': longer than the p99 target on their own'
+            print(line)
     elif ros:
         print(f"ROS: skipped ({ros.get('skipped')})")
     prof = r.get('profile')
