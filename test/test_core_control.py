@@ -225,11 +225,12 @@ def test_focal_length_too_long_still_converges():
 
 
 @pytest.mark.parametrize('focal, start', [(0.75, (-2, -10, -20)), (0.75, (1, -3, 0)),
-                                          (1.25, (1, -3, 0))])
+                                          (1.25, (1, -3, 0)), (0.9, (-8, -20, -10))])
 def test_focal_length_25_percent_off_converges(focal, start):
-    """The defaults estimate the focal length from H (``focal_online``); the runs that a 25 %
-    error breaks without it (21 cm / 11 deg, 10 cm / 26 deg, 49 cm) end within 1 cm and
-    0.2 deg, converged, and the estimate lands within 1 % of the true ratio."""
+    """The defaults estimate the focal length from H (``focal_online``); the runs that a wrong
+    focal length breaks without it (21 cm / 11 deg, 10 cm / 26 deg, 49 cm; x0.9: 8.5 cm /
+    30 deg) end within 1 cm and 0.2 deg, converged, and the estimate lands within 1 % of the
+    true ratio."""
     r = run_synthetic(SynthConfig(start=P(*start), scene='mixed', focal_scale=focal))
     e = r.summary['final_error']
     assert r.summary['converged'] and e['position_m'] <= 0.01 and e['phi_deg'] <= 0.2, e
