@@ -443,8 +443,8 @@ class PoseHomographyController(HomographyController):
         at the wrong place or oscillates. Eq. 9 determines the focal length wherever
         ``phi != 0`` (:func:`core.models.focal_evidence`), and the approach turns the robot
         through tens of degrees. ``focal_prior`` is the weight of the configured value, in
-        units of ``g^4`` (one frame at ``phi`` = 28 deg weighs 0.05); the estimate is kept
-        within a factor of 2 of it.
+        units of ``g^4`` (one frame at ``phi`` = 28 deg weighs 0.05); the estimate stays
+        within a factor of 2 of it (every frame it averages does).
 
         A frame that alone puts the focal length beyond a factor of 2 is skipped (a bad H
         weighs most: its weight grows with its ``h31``). Until the evidence is
@@ -472,10 +472,10 @@ class PoseHomographyController(HomographyController):
         self._focal_num += num
         self._focal_den += den
         p = self.cfg.focal_prior
-        q = (self._focal_num + p) / (self._focal_den + p)
-        s = math.sqrt(min(max(q, 0.25), 4.0))
         if self._focal_den < FOCAL_LATCH_EVIDENCE * p:
             return
+        # a weighted mean of per-frame ratios in [1/4, 4] and the prior's 1: within 2x
+        s = math.sqrt((self._focal_num + p) / (self._focal_den + p))
         if s > 1.0 + self.cfg.focal_band:
             self._focal_latched = True
         self.focal_scale = s if self._focal_latched else min(s, 1.0)
