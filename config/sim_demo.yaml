@@ -45,6 +45,7 @@
       converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554), paper law
       converge_h33: 0.002
       converge_hold_s: 2.0
+      give_up_s: 5.0         # s, end the run (robot stopped) after this long without a valid model
     policy:
       name: inliers         # inliers | parallax | epipole_jump | schedule | epipolar | homography
       inlier_margin: 0.25

@@ -33,6 +33,7 @@
       focal_online: true    # pose law: estimate the focal length from H (a bad calibration)
       focal_prior: 0.05     # weight of the configured focal length (one frame at 28 deg)
       focal_band: 0.15      # use the estimate only once it is over 15 % off (noise reads 3-7 %)
+      scale_online: true    # estimate d_pi / n_z from the commanded motion (d_over_nz: the prior)
       pre_phase: true
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late
@@ -42,6 +43,7 @@
       converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554), paper law
       converge_h33: 0.002
       converge_hold_s: 2.0
+      give_up_s: 5.0         # s, end the run (robot stopped) after this long without a valid model
     policy:
       name: inliers         # inliers | parallax | epipole_jump | schedule | epipolar | homography
       inlier_margin: 0.25

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from twoview_servo_ros import layouts as L
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.geometry_types import TwoViewGeometry
+from twoview_servo_ros.core.outcome import END_REASONS
 
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True)
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
@@ -167,17 +168,32 @@ def test_geometry_encoder_validates_too() -> None:
     'delta': st.sampled_from([1, 0, -1]), 'phase': st.sampled_from(L.SERVO_PHASES),
     'e_cx': maybe_nan, 'e_tx': maybe_nan, 'e_cx_d': maybe_nan, 'e_tx_d': maybe_nan,
     'h13': maybe_nan, 'h33': maybe_nan, 'h13_d': maybe_nan, 'h33_d': maybe_nan,
-    'converged': st.booleans()}))
+    'converged': st.booleans(), 'end_reason': st.sampled_from(('',) + END_REASONS)}))
 def test_state_round_trip(state: dict) -> None:
     a = L.state_to_array(state)
-    assert a.shape == (16,) and a[0] == L.SERVO_STATE_LAYOUT_VERSION
+    assert a.shape == (17,) and a[0] == L.SERVO_STATE_LAYOUT_VERSION == 2
     back = L.state_from_array(a)
     assert back['phase'] == state['phase']
     assert back['phase_code'] == L.SERVO_PHASES.index(state['phase'])
     for k, v in state.items():
-        if k != 'phase':
+        if k not in ('phase', 'end_reason'):
             assert same(back[k], v), k
+    assert back['end_reason'] == state['end_reason']
     assert isinstance(back['delta'], int) and isinstance(back['converged'], bool)
+    assert back['end_code'] == (END_REASONS.index(state['end_reason'])
+                                if state['end_reason'] else -1)
+
+
+def test_state_version_1_still_decodes() -> None:
+    """Bags recorded before the end state (16 values, version 1) replay: end_code -1."""
+    a = L.state_to_array({'stamp': 2.0, 't_servo': 1.0, 'v': 0.1, 'w': 0.0, 'delta': 0,
+                          'phase': 'final', 'converged': True, 'end_reason': 'converged'})
+    v1 = a[:16].copy()
+    v1[0] = 1
+    back = L.state_from_array(v1)
+    assert back['end_code'] == -1 and back['end_reason'] == '' and back['converged'] is True
+    with pytest.raises(ValueError, match='version 1 has 16 values, got 17'):
+        L.state_from_array(np.append(v1, -1.0))
 
 
 def test_state_from_dataclass_and_defaults() -> None:
@@ -195,7 +211,8 @@ def test_state_from_dataclass_and_defaults() -> None:
     assert back['phase'] == 'tracking' and back['delta'] == 0 and back['h13'] == 3.0
     assert math.isnan(back['e_cx']) and back['converged'] is False
     dims = [d[0] for d in L.SERVO_STATE_DIMS]
-    assert dims == list(L.SERVO_STATE_FIELDS) and dims[4] == 'delta' and len(dims) == 16
+    assert dims == list(L.SERVO_STATE_FIELDS) and dims[4] == 'delta' and len(dims) == 17
+    assert back['end_reason'] == '' and back['end_code'] == -1
 
 
 @pytest.mark.parametrize('change,match', [
@@ -204,6 +221,7 @@ def test_state_from_dataclass_and_defaults() -> None:
     ({'v': float('nan')}, 'v must be finite'),
     ({'stamp': None}, 'missing'),
     ({'phase': None}, 'missing'),
+    ({'end_reason': 'finished'}, 'unknown end reason'),
 ])
 def test_state_rejections(change: dict, match: str) -> None:
     state = {'stamp': 1.0, 't_servo': 0.0, 'v': 0.0, 'w': 0.0, 'delta': -1, 'phase': 'idle'}
@@ -215,7 +233,7 @@ def test_state_rejections(change: dict, match: str) -> None:
 def test_state_decoder_rejections() -> None:
     a = L.state_to_array({'stamp': 1.0, 't_servo': 0.0, 'v': 0.0, 'w': 0.0, 'delta': 1,
                           'phase': 'pre'})
-    with pytest.raises(ValueError, match='16 values, got 15'):
+    with pytest.raises(ValueError, match='17 values, got 16'):
         L.state_from_array(a[:-1])
     b = a.copy()
     b[0] = 7
@@ -229,6 +247,11 @@ def test_state_decoder_rejections() -> None:
     b[15] = 2
     with pytest.raises(ValueError, match='converged'):
         L.state_from_array(b)
+    for bad in (len(END_REASONS), -2, 0.5, np.nan):
+        b = a.copy()
+        b[16] = bad
+        with pytest.raises(ValueError, match='end_code'):
+            L.state_from_array(b)
 
 
 # -- matches ----------------------------------------------------------------------------------

@@ -161,6 +161,8 @@ def cmd_paper(args) -> int:
 
 def cmd_sweep(args) -> int:
     """Robustness benchmark: N random starts, success rate and error distribution."""
+    if args.world == 'sim':
+        return cmd_sweep_sim(args)
     from .core.synthetic import SynthConfig
     cfgs = load_configs(args.params)
     rng = np.random.default_rng(args.seed)
@@ -187,22 +189,44 @@ def cmd_sweep(args) -> int:
         for i, job in enumerate(jobs):
             results.append(_run_one(job).summary)
             progress(i + 1, len(jobs))
-    ok = [success(s) for s in results]
-    pos = np.array([s['final_error']['position_m'] for s in results])
-    ph = np.array([s['final_error']['phi_deg'] for s in results])
-    report = {
-        'n': len(results), 'scene': args.scene, 'noise_px': args.noise_px,
-        'success_rate': float(np.mean(ok)),
-        'position_m': {q: float(np.percentile(pos, p)) for q, p in
-                       (('p50', 50), ('p90', 90), ('p99', 99), ('max', 100))},
-        'phi_deg': {q: float(np.percentile(ph, p)) for q, p in
-                    (('p50', 50), ('p90', 90), ('p99', 99), ('max', 100))},
-        'converged_rate': float(np.mean([s['converged'] for s in results])),
-        'wall_s': time.time() - t0,
-    }
-    print(json.dumps(report, indent=2))
+    from .tools.sweep_sim import report as sweep_report
+    rep = sweep_report(results, scene=args.scene, noise_px=args.noise_px, world='synthetic')
+    rep['wall_s'] = time.time() - t0
+    print(json.dumps(rep, indent=2))
     if args.json:
-        Path(args.json).write_text(json.dumps({'report': report, 'runs': results}, indent=1))
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({'report': rep, 'runs': results}, indent=1))
+    return 0
+
+
+def cmd_sweep_sim(args) -> int:
+    """The rendered sweep (tools/sweep_sim.py): in-process lockstep loops in the world."""
+    from .core.params import load_params_file
+    from .tools import sweep_sim
+    p = args.params or default_params_path()
+    flat = load_params_file(p, 'switching_controller') if p else {}
+    configs_from_flat(flat)  # bad parameters: exit 2 before any run
+    jobs = sweep_sim.jobs_for(args.n, args.seed, args.scene, flat, args.give_up_s)
+    t0 = time.time()
+    done = []
+
+    def on_done(i, s):
+        done.append(s)
+        ok = sum(success(r) for r in done)
+        progress(len(done), len(jobs), f'{ok}/{len(done)} ok')
+
+    runs = sweep_sim.run_sweep(jobs, max(1, min(args.workers, os.cpu_count() or 1)), on_done)
+    rep = sweep_sim.report(runs, scene=args.scene, world='sim', seed=args.seed,
+                           params_file=str(p), through='in-process pipeline (lockstep)')
+    rep['wall_s'] = time.time() - t0
+    print(json.dumps(rep, indent=2))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps({'report': rep, 'runs': runs}, indent=1))
+    if args.plot:
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        sweep_sim.plot_success_map(runs, args.plot, f'rendered sweep, {args.scene} scene, '
+                                   f'seed {args.seed}')
     return 0
 
 
@@ -240,7 +264,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--noise-px', type=float, default=1.0)
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--workers', type=int, default=2)
+    p.add_argument('--world', choices=('synthetic', 'sim'), default='synthetic',
+                   help='synthetic points (paper section 7.1) or the rendered PyBullet world')
+    p.add_argument('--give-up-s', type=float, default=None,
+                   help='sim: end a run after this many servo seconds without a valid model '
+                   '(default: controller.give_up_s of the params file)')
     p.add_argument('--json')
+    p.add_argument('--plot', help='sim: the success map (PNG)')
     p.add_argument('--params')
     p.set_defaults(func=cmd_sweep)
     # subcommands that need ROS or the simulator live in tools/ and are optional here

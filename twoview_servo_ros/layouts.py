@@ -23,11 +23,15 @@ two_view/matches, sensor_msgs/PointCloud2: one point per match, float32 fields `
   little-endian, is_dense (no NaN rows). Decoding honours any field order, extra fields and a
   larger point_step.
 
-servo/state, std_msgs/Float64MultiArray, ``SERVO_STATE_LAYOUT_VERSION`` = 1, 16 float64::
+servo/state, std_msgs/Float64MultiArray, ``SERVO_STATE_LAYOUT_VERSION`` = 2, 17 float64::
 
     [0] version  [1] stamp  [2] t_servo  [3] phase_code  [4] delta  [5] e_cx  [6] e_tx
     [7] e_cx_d  [8] e_tx_d  [9] h13  [10] h33  [11] h13_d  [12] h33_d  [13] v  [14] w
-    [15] converged
+    [15] converged  [16] end_code
+
+  ``end_code``: -1 while the servo runs (or has not started), else the index in
+  ``core.outcome.END_REASONS`` of how it ended (converged, target_lost, no_model, ...).
+  Version 1 (16 float64, no ``end_code``) still decodes, with ``end_code`` -1.
 
   ``delta``: 1 epipolar, 0 homography, -1 none (the paper's switching variable);
   ``phase_code`` indexes ``SERVO_PHASES``; measured and desired outputs may be NaN.
@@ -50,6 +54,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from .core.camera import PinholeCamera
+from .core.outcome import END_REASONS, check_reason
 from .core.geometry_types import TwoViewGeometry
 
 # ----------------------------------------------------------------------------------------------
@@ -259,12 +264,13 @@ def geometry_from_array(a: Any, reason: str = '') -> TwoViewGeometry:
 # ----------------------------------------------------------------------------------------------
 # Servo state (servo/state)
 
-SERVO_STATE_LAYOUT_VERSION = 1
+SERVO_STATE_LAYOUT_VERSION = 2
 SERVO_STATE_FIELDS: tuple[str, ...] = (
     'version', 'stamp', 't_servo', 'phase_code', 'delta', 'e_cx', 'e_tx', 'e_cx_d', 'e_tx_d',
-    'h13', 'h33', 'h13_d', 'h33_d', 'v', 'w', 'converged',
+    'h13', 'h33', 'h13_d', 'h33_d', 'v', 'w', 'converged', 'end_code',
 )
-SERVO_STATE_LEN = len(SERVO_STATE_FIELDS)  # 16
+SERVO_STATE_LEN = len(SERVO_STATE_FIELDS)  # 17
+SERVO_STATE_V1_LEN = 16  # version 1: no end_code
 SERVO_STATE_DIMS: tuple[Dim, ...] = _dims([(f, 1) for f in SERVO_STATE_FIELDS])
 
 
@@ -306,7 +312,8 @@ def state_to_array(state: Mapping[str, Any] | Any) -> np.ndarray:
     """Servo state (a mapping or an object with the field attributes) -> float64 (16,).
 
     Required: ``stamp``, ``t_servo``, ``v``, ``w``, ``delta`` and ``phase`` (a name of
-    ``SERVO_PHASES``) or ``phase_code``. The outputs default to NaN, ``converged`` to False.
+    ``SERVO_PHASES``) or ``phase_code``. The outputs default to NaN, ``converged`` to False,
+    ``end_reason`` (a name of ``core.outcome.END_REASONS``, or '' while running) to ''.
     """
     if dataclasses.is_dataclass(state) and not isinstance(state, type):
         state = dataclasses.asdict(state)
@@ -325,9 +332,18 @@ def state_to_array(state: Mapping[str, Any] | Any) -> np.ndarray:
     for name in _REQUIRED_FINITE + ('delta',) + _OPTIONAL_NAN:
         val = _state_get(state, name, float('nan'))
         a[SERVO_STATE_FIELDS.index(name)] = float('nan') if val is None else float(val)
-    a[-1] = 1.0 if _state_get(state, 'converged', False) else 0.0
+    converged = _state_get(state, 'converged', False)
+    a[SERVO_STATE_FIELDS.index('converged')] = 1.0 if converged else 0.0
+    a[SERVO_STATE_FIELDS.index('end_code')] = end_code(_state_get(state, 'end_reason', '') or '')
     _check_state(a)
     return a
+
+
+def end_code(reason: str) -> int:
+    """``end_code`` of a servo-state message: -1 for '' (running), else the reason's index."""
+    if not reason:
+        return -1
+    return END_REASONS.index(check_reason(reason))
 
 
 def _check_state(a: np.ndarray) -> None:
@@ -340,17 +356,28 @@ def _check_state(a: np.ndarray) -> None:
         raise ValueError(f'servo state: delta must be 1 (epipolar), 0 (homography) or -1 '
                          f'(none), got {delta!r}')
     phase_code(a[SERVO_STATE_FIELDS.index('phase_code')])
-    _flag(a[-1], 'converged')
+    _flag(a[SERVO_STATE_FIELDS.index('converged')], 'converged')
+    if len(a) > SERVO_STATE_FIELDS.index('end_code'):
+        code = a[SERVO_STATE_FIELDS.index('end_code')]
+        if not (math.isfinite(code) and int(code) == code and -1 <= code < len(END_REASONS)):
+            raise ValueError(f'servo state: end_code must be -1 or an index of {END_REASONS}, '
+                             f'got {code!r}')
 
 
 def state_from_array(a: Any) -> dict[str, Any]:
-    """Float64 (16,) of layout version 1 -> dict of the fields (without ``version``).
+    """Float64 (17,) of layout version 2 (or (16,) of version 1) -> dict of the fields
+    (without ``version``).
 
-    Adds ``phase`` (the name); ``phase_code`` and ``delta`` are ints, ``converged`` a bool.
+    Adds ``phase`` (the name) and ``end_reason`` ('' while running); ``phase_code``, ``delta``
+    and ``end_code`` are ints, ``converged`` a bool.
     """
     arr = np.asarray(a, dtype=np.float64).reshape(-1)
-    _check_version(arr, SERVO_STATE_LAYOUT_VERSION, 'servo state')
-    _check_len(arr, SERVO_STATE_LEN, SERVO_STATE_LAYOUT_VERSION, 'servo state')
+    if arr.size and arr[0] == 1:  # version 1: the same fields without end_code
+        _check_len(arr, SERVO_STATE_V1_LEN, 1, 'servo state')
+        arr = np.append(arr, -1.0)
+    else:
+        _check_version(arr, SERVO_STATE_LAYOUT_VERSION, 'servo state')
+        _check_len(arr, SERVO_STATE_LEN, SERVO_STATE_LAYOUT_VERSION, 'servo state')
     _check_state(arr)
     out: dict[str, Any] = {name: float(arr[i]) for i, name in enumerate(SERVO_STATE_FIELDS)}
     del out['version']
@@ -358,6 +385,8 @@ def state_from_array(a: Any) -> dict[str, Any]:
     out['phase'] = SERVO_PHASES[out['phase_code']]
     out['delta'] = int(out['delta'])
     out['converged'] = bool(out['converged'])
+    out['end_code'] = int(out['end_code'])
+    out['end_reason'] = END_REASONS[out['end_code']] if out['end_code'] >= 0 else ''
     return out
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from .frames import wrap_angle
 from .geometry_types import TwoViewGeometry
 from .models import focal_evidence, pose_from_homography
+from .scale import PlaneScaleEstimator
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
@@ -85,11 +86,13 @@ class ControllerConfig:
     focal_online: bool = True
     focal_prior: float = 0.05
     focal_band: float = 0.15
+    scale_online: bool = True
     converge_pose_m: float = 0.01
     converge_phi_deg: float = 0.25
     converge_h13_px: float = 2.0
     converge_h33: float = 0.002
     converge_hold_s: float = 2.0
+    give_up_s: float = 5.0
 
     def __post_init__(self) -> None:
         errs = validate_controller_config(self)
@@ -107,8 +110,8 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
         v = getattr(c, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             errs.append(f'{name} must be a positive finite number, got {v!r}')
-    for name in ('T1', 'e_singular_px', 'converge_hold_s', 'epipolar_increment', 'psi_min_deg',
-                 'pose_phi_epipoles_m', 'focal_band'):
+    for name in ('T1', 'e_singular_px', 'converge_hold_s', 'give_up_s', 'epipolar_increment',
+                 'psi_min_deg', 'pose_phi_epipoles_m', 'focal_band'):
         v = getattr(c, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             errs.append(f'{name} must be a non-negative finite number, got {v!r}')
@@ -130,7 +133,7 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
                     f'got {c.h13_psi_gain!r}')
     if not (0.0 < c.output_filter <= 1.0):
         errs.append(f'output_filter must be in (0, 1], got {c.output_filter!r}')
-    for name in ('focal_online', 'pose_phi_h13'):
+    for name in ('focal_online', 'pose_phi_h13', 'scale_online'):
         if not isinstance(getattr(c, name), (bool, np.bool_)):
             errs.append(f'{name} must be a bool, got {getattr(c, name)!r}')
     for name in ('pose_filter_xz', 'pose_filter_phi'):
@@ -371,6 +374,10 @@ class PoseHomographyController(HomographyController):
         self.blend_s = config.pose_blend_s
         self._focal_num = self._focal_den = 0.0
         self._focal_latched = False
+        # d_pi / n_z in use: the configured prior, then (scale_online) the estimate from the
+        # commanded motion (core.scale)
+        self.d = config.d_over_nz
+        self.scale = PlaneScaleEstimator(config.d_over_nz) if config.scale_online else None
 
     def observe(self, t: float, m: Measurement, v: float, w: float,
                 structure: bool = False) -> None:
@@ -389,6 +396,8 @@ class PoseHomographyController(HomographyController):
             dt = t - self._obs_t
             x, z, phi = self._obs
             self._obs = (x - math.sin(phi) * v * dt, z + math.cos(phi) * v * dt, phi + w * dt)
+        if self.scale is not None:
+            self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan)
         self._obs_t = t
         if not m.h_valid:
             return
@@ -396,6 +405,14 @@ class PoseHomographyController(HomographyController):
         meas = self._measure_pose(m, structure)
         if not all(math.isfinite(q) for q in meas):
             return
+        if self.scale is not None:
+            d = self.scale.update(t, (meas[0] / self.d, meas[1] / self.d)).d_over_nz
+            if d != self.d:  # the observer's position is in units of the scale in use
+                k = d / self.d
+                meas = (meas[0] * k, meas[1] * k, meas[2])
+                if self._obs is not None:
+                    self._obs = (self._obs[0] * k, self._obs[1] * k, self._obs[2])
+                self.d = d
         if self._obs is None:
             self._obs = meas
             return
@@ -422,7 +439,7 @@ class PoseHomographyController(HomographyController):
         """
         c = self.cfg
         a = self.alpha * self.focal_scale
-        x, z, phi = pose_from_homography(m.H, a, c.d_over_nz)
+        x, z, phi = pose_from_homography(m.H, a, self.d)
         if c.pose_phi_epipoles_m > 0 and m.f_valid and structure:
             wgt = min(max(math.hypot(x, z) / c.pose_phi_epipoles_m - 1.0, 0.0), 1.0)
             if wgt > 0:
@@ -430,9 +447,9 @@ class PoseHomographyController(HomographyController):
         if c.pose_phi_h13 and self._obs is not None:
             ox, oz, op = self._obs
             e2, e02 = ox * ox + oz * oz, c.pose_e0_m ** 2
-            s13 = m.h13 / a - (ox * math.cos(op) + oz * math.sin(op)) / c.d_over_nz
+            s13 = m.h13 / a - (ox * math.cos(op) + oz * math.sin(op)) / self.d
             phi += e02 / (e2 + e02) * wrap_angle(math.asin(min(max(s13, -1.0), 1.0)) - phi)
-        return pose_from_homography(m.H, a, c.d_over_nz, phi=phi)
+        return pose_from_homography(m.H, a, self.d, phi=phi)
 
     def _update_focal(self, H: np.ndarray) -> None:
         """Least-squares focal length from every valid H so far (``focal_online``).
@@ -483,7 +500,7 @@ class PoseHomographyController(HomographyController):
     def pose(self, m: Measurement) -> tuple[float, float, float]:
         if self._obs is not None:
             return self._obs
-        return pose_from_homography(m.H, self.alpha * self.focal_scale, self.cfg.d_over_nz)
+        return pose_from_homography(m.H, self.alpha * self.focal_scale, self.d)
 
     def polar(self, m: Measurement) -> tuple[float, float, dict]:
         """(v, w) of the posture law at the observed pose, forward or reversing.

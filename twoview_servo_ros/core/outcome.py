@@ -16,6 +16,8 @@ is raised before a run starts.
 """
 from __future__ import annotations
 
+import math
+
 END_REASONS: tuple[str, ...] = ('converged', 'timed_out', 'target_lost', 'no_model',
                                 'interrupted', 'error')
 NOT_CONVERGED = ('timed_out', 'target_lost', 'no_model')
@@ -42,3 +44,29 @@ def exit_code(reason: str) -> int:
     if reason == 'error':
         return EXIT_RUNTIME
     return EXIT_NOT_CONVERGED
+
+
+class GiveUp:
+    """The give-up rule of a run: no valid model for ``give_up_s`` servo seconds.
+
+    ``update(t, valid)`` once a frame (``t``: servo seconds, ``valid``: F or H valid) returns
+    ``'no_model'`` (never had one) or ``'target_lost'`` (had one) once the rule fires, else
+    None. ``give_up_s <= 0`` never gives up.
+    """
+
+    def __init__(self, give_up_s: float) -> None:
+        if not math.isfinite(give_up_s):
+            raise ValueError(f'give_up_s must be finite, got {give_up_s!r}')
+        self.give_up_s = float(give_up_s)
+        self.had_model = False
+        self._since: float | None = None
+
+    def update(self, t: float, valid: bool) -> str | None:
+        if self._since is None:
+            self._since = t
+        if valid:
+            self.had_model, self._since = True, t
+            return None
+        if self.give_up_s > 0 and t - self._since >= self.give_up_s:
+            return 'target_lost' if self.had_model else 'no_model'
+        return None

@@ -39,7 +39,7 @@ RANGES: dict[str, tuple[float, float]] = {
     'controller.converge_pose_m': (1e-4, 10.0),
     'controller.converge_phi_deg': (1e-3, 45.0),
     'controller.converge_h13_px': (1e-3, 100.0), 'controller.converge_h33': (1e-5, 1.0),
-    'controller.converge_hold_s': (0.0, 60.0),
+    'controller.converge_hold_s': (0.0, 60.0), 'controller.give_up_s': (0.0, 3600.0),
     'policy.inlier_margin': (0.0, 10.0), 'policy.parallax_px': (0.0, 1000.0),
     'policy.epipole_jump_px': (0.0, 1e5), 'policy.min_dwell_s': (0.0, 100.0),
     'policy.final_homography_s': (-1.0, 1e4), 'policy.final_fraction': (0.0, 1.0),

@@ -11,6 +11,7 @@ import math
 from typing import Any, Optional
 
 from .geometry_types import TwoViewGeometry
+from .outcome import GiveUp
 from .p3dx import VelocityLimits
 from .switching import ServoOutput, SwitchingController
 
@@ -31,6 +32,9 @@ class ServoLoop:
         self.limits = limits
         self.ctrl = self._make()
         self.started = False
+        self.end_reason = ''
+        self._give_up = GiveUp(controller_cfg.give_up_s)
+        self._t_start: Optional[float] = None
 
     def _make(self) -> SwitchingController:
         return SwitchingController(self.controller_cfg, self.alpha_x, self.policy_cfg,
@@ -52,6 +56,9 @@ class ServoLoop:
     def start(self) -> None:
         self.ctrl = self._make()
         self.started = True
+        self.end_reason = ''
+        self._give_up = GiveUp(self.controller_cfg.give_up_s)
+        self._t_start = None
 
     def stop(self) -> None:
         self.started = False
@@ -64,23 +71,33 @@ class ServoLoop:
 
     def step(self, g: TwoViewGeometry) -> tuple[float, float, dict, Optional[ServoOutput]]:
         """(v, w, servo-state dict, controller output or None before the start)."""
-        if not self.started:
+        if not self.started or self.end_reason:
             return 0.0, 0.0, self.state(g.stamp, None, 0.0, 0.0), None
+        if self._t_start is None:
+            self._t_start = g.stamp
         out = self.ctrl.step(g.stamp, g)
         v, w = (0.0, 0.0) if out.converged else (out.v, out.w)
+        lost = self._give_up.update(g.stamp - self._t_start, g.f_valid or g.h_valid)
+        if out.converged:
+            self.end_reason = 'converged'
+        elif lost:
+            self.end_reason = lost
+            v = w = 0.0
+            self.halted()
         return v, w, self.state(g.stamp, out, v, w), out
 
     def state(self, stamp: float, out: Optional[ServoOutput], v: float, w: float) -> dict:
         t0 = self.ctrl.t0
         s = {'stamp': stamp, 't_servo': 0.0 if t0 is None else stamp - t0, 'v': v, 'w': w,
-             'converged': False, 'delta': -1, 'phase': 'idle'}
+             'converged': self.end_reason == 'converged', 'delta': -1, 'phase': 'idle',
+             'end_reason': self.end_reason}
         if out is not None:
             s.update(out.measured)
             s.update(out.desired)
             s['delta'] = int(out.delta)
             s['phase'] = PHASES.get(out.phase, 'tracking')
             s['converged'] = bool(out.converged)
-        elif not self.started and t0 is not None:
-            s['phase'] = 'stopped'
+        elif self.end_reason or (not self.started and t0 is not None):
+            s['phase'] = 'final' if self.end_reason == 'converged' else 'stopped'
         return {k: (math.nan if isinstance(x, float) and not math.isfinite(x)
                     and k not in REQUIRED_FINITE else x) for k, x in s.items()}

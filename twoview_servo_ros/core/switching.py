@@ -280,7 +280,7 @@ class SwitchingController:
         """The distance of the epipolar law (``rho_mode``): measured from H while valid."""
         c = self.cfg
         if c.rho_mode == 'homography' and m.h_valid:  # 'constant': the law's own -rho
-            z = pose_from_homography(m.H, self.alpha, c.d_over_nz)[1]
+            z = pose_from_homography(m.H, self.alpha, getattr(self.hom, 'd', c.d_over_nz))[1]
             if math.isfinite(z):
                 self.epi.rho = -max(abs(z), c.rho_min)
 

@@ -17,6 +17,7 @@ from .controllers import ControllerConfig
 from .estimation import EstimatorConfig, TwoViewEstimator
 from .frames import Pose2D, unicycle_step
 from .metrics import RunResult, summarise
+from .outcome import GiveUp
 from .p3dx import VelocityLimits, saturate
 from .switching import PolicyConfig, SwitchingController
 
@@ -78,6 +79,8 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
     pose = cfg.start
     v = w = 0.0
     rows = []
+    give_up = GiveUp(cfg.controller.give_up_s)  # as core.servo.ServoLoop
+    reason = 'timed_out'
     n_steps = int(round(cfg.duration / cfg.dt))
     for k in range(n_steps + 1):
         t = k * cfg.dt
@@ -91,6 +94,14 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
                      'n_matches': g.n_matches, 'f_inliers': g.f_inliers,
                      'h_inliers': g.h_inliers, **out.measured, **out.desired})
         if out.converged and cfg.stop_on_converged:
+            reason = 'converged'
+            break
+        lost = give_up.update(t, g.f_valid or g.h_valid)
+        if lost:
+            reason = lost
             break
         pose = unicycle_step(pose, v, w, cfg.dt)
-    return summarise(rows, cfg.start, ctrl.converged, ctrl.switch_times)
+    if ctrl.converged:
+        reason = 'converged'
+    return summarise(rows, cfg.start, ctrl.converged, ctrl.switch_times,
+                     {'end_reason': reason})

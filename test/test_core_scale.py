@@ -1,0 +1,85 @@
+"""The online plane-scale estimator (core.scale) and the give-up rule (core.outcome)."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from twoview_servo_ros.core.frames import Pose2D, unicycle_step
+from twoview_servo_ros.core.outcome import END_REASONS, GiveUp, exit_code
+from twoview_servo_ros.core.scale import PlaneScaleEstimator
+
+
+def drive(est: PlaneScaleEstimator, true_d: float, start: Pose2D, v: float, w: float,
+          seconds: float, noise: float = 0.0, seed: int = 0) -> float:
+    """Feed the estimator a unicycle path: H's normalised position is the true one / true_d."""
+    rng = np.random.default_rng(seed)
+    pose = start
+    dt = 0.1
+    for k in range(int(seconds / dt)):
+        t = k * dt
+        est.predict(t, v, pose.phi)
+        u = (pose.x / true_d + rng.normal(0, noise), pose.z / true_d + rng.normal(0, noise))
+        est.update(t, u)
+        pose = unicycle_step(pose, v, w, dt)
+    return est.estimate().d_over_nz
+
+
+@settings(max_examples=25, deadline=None)
+@given(true_d=st.floats(-20.0, -2.0), ratio=st.sampled_from([0.5, 2.0]),
+       w=st.floats(-0.05, 0.05))
+def test_scale_converges_to_the_true_plane_distance(true_d, ratio, w):
+    """A prior 2x off in either direction is corrected by 10 m of commanded motion."""
+    est = PlaneScaleEstimator(prior=ratio * true_d)
+    d = drive(est, true_d, Pose2D(1.0, -12.0, 0.1), v=0.3, w=w, seconds=35.0)
+    assert d == pytest.approx(true_d, rel=0.03)
+
+
+def test_scale_with_noisy_homography_positions():
+    """H's noise (1 % of the plane distance per frame) still gives the scale within 5 %."""
+    est = PlaneScaleEstimator(prior=-4.0)
+    d = drive(est, -8.0, Pose2D(-2.0, -10.0, -0.3), v=0.25, w=0.01, seconds=30.0,
+              noise=0.01, seed=3)
+    assert d == pytest.approx(-8.0, rel=0.05)
+
+
+def test_prior_holds_without_motion():
+    """Standing still there is no evidence: the configured value is kept."""
+    est = PlaneScaleEstimator(prior=-5.0)
+    d = drive(est, -10.0, Pose2D(0.5, -3.0, 0.0), v=0.0, w=0.0, seconds=20.0, noise=0.005)
+    assert d == pytest.approx(-5.0, rel=0.02)
+    assert est.estimate().evidence_m2 < 0.1
+
+
+def test_estimate_is_bounded_by_the_ratio():
+    est = PlaneScaleEstimator(prior=-2.0, ratio=2.0)
+    d = drive(est, -50.0, Pose2D(0.0, -10.0, 0.0), v=0.5, w=0.0, seconds=20.0)
+    assert d == pytest.approx(-4.0)
+
+
+def test_bad_priors_are_rejected():
+    for bad in (0.0, 3.0, math.nan):
+        with pytest.raises(ValueError, match='negative'):
+            PlaneScaleEstimator(prior=bad)
+
+
+def test_give_up_names_the_two_cases():
+    g = GiveUp(2.0)
+    assert [g.update(t, False) for t in (0.0, 1.0, 1.9)] == [None, None, None]
+    assert g.update(2.0, False) == 'no_model'
+    g = GiveUp(2.0)
+    assert g.update(0.0, True) is None
+    assert g.update(1.5, True) is None
+    assert g.update(3.4, False) is None  # 1.9 s since the last valid model
+    assert g.update(3.5, False) == 'target_lost'
+    never = GiveUp(0.0)
+    assert all(never.update(t, False) is None for t in range(100))
+
+
+def test_every_end_reason_has_an_exit_code():
+    codes = {r: exit_code(r) for r in END_REASONS}
+    assert codes == {'converged': 0, 'timed_out': 3, 'target_lost': 3, 'no_model': 3,
+                     'interrupted': 130, 'error': 1}
+    with pytest.raises(ValueError, match='unknown end reason'):
+        exit_code('finished')

@@ -1,0 +1,108 @@
+"""The servo pipeline in one object: image -> matches -> F and H -> command, pure Python.
+
+The nodes run the same three stages in three processes (``feature_matcher``,
+``model_estimator``, ``switching_controller``); this object chains them in one process, for the
+rendered sweep and any caller that owns its images. Between the stages the data takes the
+form it has on the wire (matches as float32, as in ``two_view/matches``), so an in-process run
+computes what the node graph computes from the same frames.
+
+Saturation to the robot's limits happens once, inside ``SwitchingController`` (through
+``ServoLoop``), on the image-stamp clock.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Optional
+
+import numpy as np
+
+from .core.camera import PinholeCamera
+from .core.estimation import TwoViewEstimator
+from .core.features import FeatureMatcher, Matches
+from .core.geometry_types import TwoViewGeometry
+from .core.p3dx import VelocityLimits
+from .core.servo import ServoLoop
+
+LIMIT_KEYS = ('v_max', 'w_max', 'a_max', 'alpha_max')
+
+
+def limits_from_flat(flat: Mapping[str, Any]) -> VelocityLimits:
+    """``limits.*`` of a flat parameter dict over the P3-DX defaults."""
+    base = VelocityLimits()
+    kw = {k: float(flat.get(f'limits.{k}', getattr(base, k))) for k in LIMIT_KEYS}
+    return VelocityLimits(**kw)
+
+
+@dataclass
+class StepResult:
+    """One frame through the pipeline.
+
+    ``matches``: current/target pixels (N, 2) each; ``geometry``: F, H and their health;
+    ``v``, ``w``: the command sent (m/s, rad/s, saturated); ``state``: the servo/state record;
+    ``timing_ms``: wall time of each stage.
+    """
+
+    matches: Matches
+    geometry: TwoViewGeometry
+    v: float
+    w: float
+    state: dict
+    timing_ms: dict = field(default_factory=dict)
+
+
+class Pipeline:
+    """Matcher, estimator and servo loop, built from the section configs of one params file.
+
+    ``configs``: ``core.params.configs_from_flat`` output (matcher, estimator, controller,
+    policy); ``camera``: the intrinsics; ``limits``: the robot's velocity limits.
+    ``hooks``: optional callables ``hook(stage, ms)`` called after each stage (timing).
+    """
+
+    STAGES = ('match', 'estimate', 'control')
+
+    def __init__(self, configs: Mapping[str, Any], camera: PinholeCamera,
+                 limits: VelocityLimits = VelocityLimits(),
+                 hooks: Optional[list[Callable[[str, float], None]]] = None) -> None:
+        self.configs = dict(configs)
+        self.camera = camera
+        self.limits = limits
+        self.matcher = FeatureMatcher(configs['matcher'])
+        self.estimator = TwoViewEstimator(camera, configs['estimator'])
+        self.servo = ServoLoop(configs['controller'], configs['policy'], camera.alpha_x, limits)
+        self.hooks = list(hooks or [])
+
+    def set_target(self, image: np.ndarray, rgb: bool = True) -> int:
+        """Teach by showing: the target image; returns its feature count."""
+        return self.matcher.set_target(image, rgb)
+
+    def start(self) -> None:
+        self.servo.start()
+
+    def stop(self) -> None:
+        self.servo.stop()
+
+    def _timed(self, stage: str, fn: Callable[[], Any], timing: dict) -> Any:
+        t0 = time.perf_counter()
+        out = fn()
+        ms = (time.perf_counter() - t0) * 1e3
+        timing[stage] = ms
+        for h in self.hooks:
+            h(stage, ms)
+        return out
+
+    def step(self, image: np.ndarray, stamp: float, rgb: bool = True) -> StepResult:
+        """One frame taken at ``stamp`` (s): the command that answers it."""
+        timing: dict[str, float] = {}
+        m = self._timed('match', lambda: self.matcher.match(image, rgb), timing)
+        return self.step_matches(m, stamp, timing)
+
+    def step_matches(self, m: Matches, stamp: float,
+                     timing: Optional[dict] = None) -> StepResult:
+        """The same from matches already made (a replay of ``two_view/matches``)."""
+        timing = {} if timing is None else timing
+        cur = np.asarray(m.current_px, np.float32).astype(np.float64)  # the wire's float32
+        tgt = np.asarray(m.target_px, np.float32).astype(np.float64)
+        g = self._timed('estimate', lambda: self.estimator(cur, tgt, stamp), timing)
+        v, w, state, _ = self._timed('control', lambda: self.servo.step(g), timing)
+        return StepResult(m, g, v, w, state, timing)

@@ -1,0 +1,254 @@
+"""``twoview-servo sweep --world sim``: the rendered closed loop from many random starts.
+
+Each run is the lockstep loop of ``twoview-servo sim`` without the DDS hops: the PyBullet
+world renders a frame at servo time t, :class:`~twoview_servo_ros.pipeline.Pipeline` (the
+matcher, estimator and servo loop the nodes run, matches passed as the wire's float32) answers
+it, the world drives 1 / camera rate seconds with that command, and so on. The target image is
+rendered at the target pose first (teach by showing). The controller sees only the images,
+the intrinsics and the params file; the world's ground truth is read after each frame for
+evaluation only.
+
+Starts (``sample_starts``), paper frame, uniform and seeded: ``z`` in [-10, -1.5] m, lateral
+``x`` within +-0.3 |z| (the target camera's view cone is +-0.58 |z| at 60 deg), heading aimed
+at the scene's centre (a point ``AIM_Z_M`` ahead of the target on its axis) plus a uniform
+error in +-``HEADING_SPREAD_DEG``: the target scene is in the 60 deg view at the start.
+
+A run ends (``core.outcome``): converged (the controller's own verdict), timed_out (duration,
+default 1.5 T2), no_model / target_lost (the servo's own: no valid model for
+``controller.give_up_s`` seconds, never had / had one), error (an exception, named in the
+run's ``error``).
+"""
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from ..core.frames import Pose2D
+from ..core.metrics import success
+from ..core.outcome import check_reason
+from ..pipeline import Pipeline
+
+Z_RANGE_M = (-10.0, -1.5)
+LATERAL_FRACTION = 0.3
+AIM_Z_M = 8.0
+HEADING_SPREAD_DEG = 10.0
+CAMERA_HZ = 10.0
+
+
+def sample_starts(n: int, seed: int) -> list[Pose2D]:
+    """``n`` starts with the target scene in view (module docstring), from ``seed``."""
+    rng = np.random.default_rng([int(seed), 12])
+    out = []
+    for _ in range(n):
+        z = rng.uniform(*Z_RANGE_M)
+        x = rng.uniform(-LATERAL_FRACTION, LATERAL_FRACTION) * abs(z)
+        aim = math.atan2(x, AIM_Z_M - z)  # heading that looks at (0, AIM_Z_M): phi left > 0
+        phi = aim + math.radians(rng.uniform(-HEADING_SPREAD_DEG, HEADING_SPREAD_DEG))
+        out.append(Pose2D(float(x), float(z), float(phi)))
+    return out
+
+
+@dataclass
+class RenderedRun:
+    """One rendered run's inputs (picklable, for worker processes)."""
+
+    start: Pose2D
+    scene: str = 'mixed'
+    scene_seed: int = 0
+    flat: dict = field(default_factory=dict)  # the flat parameters (one params file)
+    duration_s: Optional[float] = None        # default 1.5 controller.T2
+    give_up_s: Optional[float] = None         # default controller.give_up_s
+    keep_rows: bool = False
+    index: int = 0
+
+
+_WORLDS: dict[tuple[str, int], Any] = {}
+
+
+def _world(scene: str, seed: int) -> Any:
+    """One world per scene and seed in this process (building one takes seconds)."""
+    from ..sim.world import P3DXWorld
+    key = (scene, int(seed))
+    if key not in _WORLDS:
+        _WORLDS[key] = P3DXWorld(scene=scene, seed=seed)
+    return _WORLDS[key]
+
+
+def run_rendered(job: RenderedRun) -> dict[str, Any]:
+    """The closed loop from ``job.start``; the summary (``core.metrics.summarise`` schema)."""
+    from ..core.metrics import summarise
+    from ..core.params import configs_from_flat
+    from ..pipeline import limits_from_flat
+    from .sim_run import switch_times
+    t_wall = time.perf_counter()
+    rows: list[dict] = []
+    reason = 'timed_out'
+    err = ''
+    try:
+        flat = dict(job.flat)
+        if job.give_up_s is not None:
+            flat['controller.give_up_s'] = float(job.give_up_s)
+        configs = configs_from_flat(flat)
+        duration = (job.duration_s if job.duration_s is not None
+                    else 1.5 * configs['controller'].T2)
+        world = _world(job.scene, job.scene_seed)
+        world.reset(Pose2D(0.0, 0.0, 0.0))
+        pipe = Pipeline(configs, world.camera_model(), limits_from_flat(flat))
+        pipe.set_target(world.render())
+        world.reset(job.start)
+        pipe.start()
+        dt = 1.0 / CAMERA_HZ
+        t0 = world.sim_time
+        k = 0
+        while True:
+            t = t0 + k * dt
+            res = pipe.step(world.render(), t)
+            pose = world.pose()  # ground truth of this frame: evaluation only
+            s, g = res.state, res.geometry
+            rows.append({'t': s['t_servo'], 'x': pose.x, 'z': pose.z, 'phi': pose.phi,
+                         'v': res.v, 'w': res.w, 'delta': s['delta'],
+                         'phase': s['phase'], 'converged': s['converged'],
+                         'n_matches': g.n_matches, 'f_inliers': g.f_inliers,
+                         'h_inliers': g.h_inliers,
+                         **{key: s.get(key, math.nan) for key in
+                            ('e_cx', 'e_tx', 'e_cx_d', 'e_tx_d', 'h13', 'h33', 'h13_d',
+                             'h33_d')}})
+            if s['end_reason']:  # converged, or no valid model for give_up_s (the servo's)
+                reason = s['end_reason']
+                break
+            if s['t_servo'] >= duration:
+                break
+            world.set_command(res.v, res.w)
+            world.step(dt)
+            k += 1
+    except Exception as exc:  # one broken run must not end the sweep: it is reported
+        reason, err = 'error', f'{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}'
+    check_reason(reason)
+    if not rows:
+        rows = [{'t': 0.0, 'x': job.start.x, 'z': job.start.z, 'phi': job.start.phi,
+                 'v': 0.0, 'w': 0.0, 'delta': -1}]
+    summary = summarise(rows, job.start, reason == 'converged', switch_times(rows),
+                        {'scene': job.scene, 'scene_seed': job.scene_seed,
+                         'end_reason': reason, 'index': job.index,
+                         'frames': len(rows), 'wall_s': time.perf_counter() - t_wall,
+                         'min_matches': int(min(r.get('n_matches', 0) for r in rows)),
+                         'world': 'sim'}).summary
+    if err:
+        summary['error'] = err
+    if job.keep_rows:
+        summary['rows'] = rows
+    return summary
+
+
+def report(runs: list[dict], **info: Any) -> dict[str, Any]:
+    """Success rate, error percentiles, the verdict's precision and recall, end reasons."""
+    ok = np.array([success(s) for s in runs], bool)
+    conv = np.array([s['converged'] for s in runs], bool)
+    pos = np.array([s['final_error']['position_m'] for s in runs])
+    ph = np.array([s['final_error']['phi_deg'] for s in runs])
+    qs = (('p50', 50), ('p90', 90), ('p99', 99), ('max', 100))
+    reasons: dict[str, int] = {}
+    for s in runs:
+        reasons[s.get('end_reason', 'unknown')] = reasons.get(s.get('end_reason', 'unknown'),
+                                                              0) + 1
+    return {
+        'n': len(runs), **info,
+        'success_rate': float(ok.mean()) if runs else math.nan,
+        'position_m': {q: float(np.percentile(pos, p)) for q, p in qs} if runs else {},
+        'phi_deg': {q: float(np.percentile(ph, p)) for q, p in qs} if runs else {},
+        'converged_rate': float(conv.mean()) if runs else math.nan,
+        # of the runs that claim convergence, the share that is there (5 cm / 1 deg), and of
+        # the runs that are there, the share that says so
+        'verdict_precision': float(ok[conv].mean()) if conv.any() else math.nan,
+        'verdict_recall': float(conv[ok].mean()) if ok.any() else math.nan,
+        'end_reasons': reasons,
+    }
+
+
+def plot_success_map(runs: list[dict], path: str, title: str = '') -> None:
+    """Starts on the floor plan (paper frame), coloured by final error, heading arrows, the
+    end reason as the marker (o converged and there, x failed, marker per reason)."""
+    from .plots import _plt
+    plt = _plt()
+    import matplotlib.colors as mcolors
+    fig, ax = plt.subplots(figsize=(9, 8))
+    markers = {'converged': 'o', 'timed_out': 's', 'target_lost': 'v', 'no_model': 'X',
+               'interrupted': 'P', 'error': 'D'}
+    norm = mcolors.LogNorm(vmin=0.005, vmax=1.0)
+    cmap = plt.get_cmap('RdYlGn_r')
+    for reason, mk in markers.items():
+        sel = [s for s in runs if s.get('end_reason') == reason]
+        if not sel:
+            continue
+        xs = [s['start']['x'] for s in sel]
+        zs = [s['start']['z'] for s in sel]
+        err = [max(s['final_error']['position_m'], 0.005) for s in sel]
+        ax.scatter(xs, zs, c=err, cmap=cmap, norm=norm, marker=mk, s=70,
+                   edgecolors=['k' if success(s) else 'r' for s in sel], linewidths=1.2,
+                   label=f'{reason} ({len(sel)})')
+    for s in runs:
+        phi = math.radians(s['start']['phi_deg'])
+        ax.annotate('', xy=(s['start']['x'] - 0.5 * math.sin(phi),
+                            s['start']['z'] + 0.5 * math.cos(phi)),
+                    xytext=(s['start']['x'], s['start']['z']),
+                    arrowprops=dict(arrowstyle='->', color='0.4', lw=0.8))
+    ax.plot([0], [0], 'k*', ms=16, label='target')
+    sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+    fig.colorbar(sm, ax=ax, label='final position error (m), log scale')
+    ok = sum(success(s) for s in runs)
+    ax.set_title(f'{title}\n{ok}/{len(runs)} within 5 cm and 1 deg (black edge: success, '
+                 'red: failure)', fontsize=10)
+    ax.set_xlabel('x (m, lateral, right of the target)')
+    ax.set_ylabel('z (m, along the target axis)')
+    ax.set_aspect('equal', adjustable='datalim')
+    ax.legend(fontsize=8, loc='lower left')
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _init_worker() -> None:
+    """A worker renders and matches on one core: no BLAS or OpenCV thread pools."""
+    import cv2
+    cv2.setNumThreads(1)
+
+
+def run_sweep(jobs: list[RenderedRun], workers: int, on_done=None) -> list[dict]:
+    """Every job, in a pool of ``workers`` spawned processes (1: in this process), in order.
+
+    ``on_done(i, summary)`` is called as each run finishes (progress)."""
+    out: list[Optional[dict]] = [None] * len(jobs)
+    if workers <= 1:
+        _init_worker()
+        for i, job in enumerate(jobs):
+            out[i] = run_rendered(job)
+            if on_done:
+                on_done(i, out[i])
+        return [s for s in out if s is not None]
+    import multiprocessing as mp
+    from .. import one_blas_thread
+    one_blas_thread()  # the spawned workers inherit it before they import numpy
+    with mp.get_context('spawn').Pool(workers, initializer=_init_worker) as pool:
+        for i, s in pool.imap_unordered(_indexed, list(enumerate(jobs))):
+            out[i] = s
+            if on_done:
+                on_done(i, s)
+    return [s for s in out if s is not None]
+
+
+def _indexed(item: tuple[int, RenderedRun]) -> tuple[int, dict]:
+    return item[0], run_rendered(item[1])
+
+
+def jobs_for(n: int, seed: int, scene: str, flat: dict, give_up_s: float,
+             duration_s: Optional[float] = None) -> list[RenderedRun]:
+    """The sweep's runs: ``n`` starts from ``seed`` in ``scene`` (scene seed 0)."""
+    return [RenderedRun(start=s, scene=scene, scene_seed=0, flat=dict(flat),
+                        duration_s=duration_s, give_up_s=give_up_s, index=i)
+            for i, s in enumerate(sample_starts(n, seed))]
