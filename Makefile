@@ -16,13 +16,13 @@ $(STAMP): setup.py setup.cfg package.xml
 	$(PY) -m pip install -e '.[test,ros]'
 	touch $(STAMP)
 
-# exit code 3 = the run finished but did not converge (the summary says how far it ended)
+# fails with the run's exit code: 3 = finished but did not converge (see $(OUT)/demo.json)
 demo: $(STAMP)
 	mkdir -p $(OUT)
 	$(VENV)/bin/twoview-servo sim --params config/sim_demo.yaml --json $(OUT)/demo.json \
 	    --plot $(OUT)/demo.png; \
-	rc=$$?; if [ $$rc -eq 3 ]; then echo "demo: not converged, see $(OUT)/demo.json"; \
-	elif [ $$rc -ne 0 ]; then exit $$rc; fi
+	rc=$$?; if [ $$rc -eq 3 ]; then echo "demo: not converged, see $(OUT)/demo.json" >&2; fi; \
+	exit $$rc
 
 synth: $(STAMP)
 	mkdir -p $(OUT)

@@ -185,7 +185,10 @@ def test_recorded_run_exercises_the_controller(run) -> None:
 
 
 @pytest.mark.parametrize('target', ['bag', 'stamp', 'file'])
-def test_replay_reproduces_the_recorded_commands(run, capsys, target: str) -> None:
+def test_replay_is_deterministic_against_the_recording(run, capsys, target: str) -> None:
+    """A determinism test: the recording ran the same core objects as the replay, so this
+    catches a replay that drops, reorders or re-times frames, or state that leaks between
+    frames, not a bug the two share."""
     d, params, states = run
     out = d / f'out_{target}'
     how = {'bag': ['--target-from-bag', '0.1'], 'stamp': ['--target-stamp', str(T0_NS * 1e-9)],
@@ -267,10 +270,12 @@ def test_corrupt_missing_and_incomplete_bags(run, capsys, tmp_path: Path) -> Non
     assert cli.main(['plot', str(bad), '--out', str(png)]) == 1
     assert 'error' in capsys.readouterr().err
     assert no_leftovers(tmp_path, 'fig')
-    assert cli.main(['replay', str(tmp_path / 'nope'), '--target-from-bag', '0',
-                     '--out', str(out)]) == 1
+    with pytest.raises(SystemExit) as exc:  # bad input: a missing bag, before any run
+        cli.main(['replay', str(tmp_path / 'nope'), '--target-from-bag', '0',
+                  '--out', str(out)])
+    assert exc.value.code == 2
     assert 'does not exist' in capsys.readouterr().err
-    assert cli.main(['replay', str(d / 'run'), '--out', str(out)]) == 1  # no target at all
+    assert cli.main(['replay', str(d / 'run'), '--out', str(out)]) == 2  # no target at all
     assert '--target' in capsys.readouterr().err
     # a bag without camera_info: the intrinsics are unknown
     bag = tmp_path / 'no_info'

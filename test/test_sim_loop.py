@@ -69,9 +69,11 @@ def test_closed_loop_from_paper_start(tmp_path):
     assert_converged(s)
 
 
-def test_recorded_sim_run_replays_exactly(tmp_path):
+def test_recorded_sim_run_replays_deterministically(tmp_path):
     """A simulator run recorded with bag_record (`sim --record`) and replayed with
-    `twoview-servo replay` under the same config: the same commands within 1e-6."""
+    `twoview-servo replay` under the same config: the same commands within 1e-6. A determinism
+    test (the nodes and the replay run the same core code): it catches lost or reordered
+    frames and hidden state, not a bug the two share."""
     bag = tmp_path / 'run'
     s = run_sim(tmp_path, 'rec', 105, '--duration', '6', '--seed', '0', '--record', str(bag))
     assert (bag / 'metadata.yaml').is_file()

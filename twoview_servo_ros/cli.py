@@ -14,10 +14,12 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from . import cli_types as T
 from . import one_blas_thread
 from .core.frames import Pose2D
 from .core.metrics import success
-from .core.params import configs_from_flat, default_params_path, load_params_file
+from .core.outcome import EXIT_NOT_CONVERGED, EXIT_OK
+from .core.params import RANGES, configs_from_flat, default_params_path, load_params_file
 
 PAPER_STARTS = ((-2.0, -10.0, -20.0), (-8.0, -20.0, -10.0), (5.0, -15.0, 5.0))
 REAL_START = (1.0, -3.0, 0.0)
@@ -77,7 +79,7 @@ def cmd_synth(args) -> int:
           f"z {e['z_m'] * 100:.2f}), phi {e['phi_deg']:.3f} deg; converged={s['converged']}; "
           f"switches at {[round(x, 1) for x in s['switch_times_s']]}; "
           f"duration {s['duration_s']:.1f} s")
-    return 0
+    return EXIT_OK if s['converged'] else EXIT_NOT_CONVERGED
 
 
 def _run_one(job):
@@ -207,41 +209,43 @@ def cmd_sweep(args) -> int:
 
 
 def add_synth_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--start', nargs=3, type=float, metavar=('X', 'Z', 'PHI_DEG'),
+    p.add_argument('--start', nargs=3, type=T.finite_float, metavar=('X', 'Z', 'PHI_DEG'),
                    default=list(PAPER_STARTS[0]))
     p.add_argument('--scene', choices=('general', 'planar', 'mixed'), default='mixed')
     p.add_argument('--controller', choices=tuple(CONTROLLERS), default='switching')
     p.add_argument('--policy', choices=('inliers', 'parallax', 'epipole_jump', 'schedule'))
-    p.add_argument('--noise-px', type=float, default=0.0)
-    p.add_argument('--focal-scale', type=float, default=1.0)
-    p.add_argument('--principal-offset-px', type=float, default=0.0)
-    p.add_argument('--rho', type=float, default=None)
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--duration', type=float, default=120.0)
+    p.add_argument('--noise-px', type=T.non_negative_float, default=0.0)
+    p.add_argument('--focal-scale', type=T.positive_float, default=1.0)
+    p.add_argument('--principal-offset-px', type=T.finite_float, default=0.0)
+    p.add_argument('--rho', type=T.number(*RANGES['controller.rho']), default=None)
+    p.add_argument('--seed', type=T.seed, default=0)
+    p.add_argument('--duration', type=T.positive_float, default=120.0)
     p.add_argument('--json')
     p.add_argument('--plot')
-    p.add_argument('--params', help='ROS 2 params YAML (default: the package config)')
+    p.add_argument('--params', type=T.existing_path,
+                   help='ROS 2 params YAML (default: the package config)')
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog='twoview-servo', description=__doc__)
+    ap = T.add_epilog(argparse.ArgumentParser(prog='twoview-servo', description=__doc__))
     sub = ap.add_subparsers(dest='cmd', required=True)
-    p = sub.add_parser('synth', help='synthetic closed loop (paper section 7.1)')
+    p = T.add_epilog(sub.add_parser('synth', help='synthetic closed loop (paper section 7.1)'))
     add_synth_args(p)
     p.set_defaults(func=cmd_synth)
-    p = sub.add_parser('paper', help="regenerate the paper's Figs. 3, 5, 7, 8, 9, 10")
+    p = T.add_epilog(sub.add_parser('paper',
+                                    help="regenerate the paper's Figs. 3, 5, 7, 8, 9, 10"))
     p.add_argument('--out', default='out/paper')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--params')
+    p.add_argument('--seed', type=T.seed, default=0)
+    p.add_argument('--params', type=T.existing_path)
     p.set_defaults(func=cmd_paper)
-    p = sub.add_parser('sweep', help='robustness benchmark over random starts')
-    p.add_argument('--n', type=int, default=200)
+    p = T.add_epilog(sub.add_parser('sweep', help='robustness benchmark over random starts'))
+    p.add_argument('--n', type=T.positive_int, default=200)
     p.add_argument('--scene', choices=('general', 'planar', 'mixed'), default='mixed')
-    p.add_argument('--noise-px', type=float, default=1.0)
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--workers', type=int, default=2)
+    p.add_argument('--noise-px', type=T.non_negative_float, default=1.0)
+    p.add_argument('--seed', type=T.seed, default=0)
+    p.add_argument('--workers', type=T.positive_int, default=2)
     p.add_argument('--json')
-    p.add_argument('--params')
+    p.add_argument('--params', type=T.existing_path)
     p.set_defaults(func=cmd_sweep)
     # subcommands that need ROS or the simulator live in tools/ and are optional here
     for mod in ('sim_run', 'bench', 'replay'):

@@ -75,6 +75,7 @@ from typing import Any, Callable, Optional, Sequence
 import cv2
 import numpy as np
 
+from .. import cli_types as T
 from .. import layouts
 from ..core import estimation, models
 from ..core.camera import PinholeCamera
@@ -84,6 +85,7 @@ from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
 from ..core.params import config_path, configs_from_flat, default_params_path, load_params_file
 from ..core.switching import SwitchingController
+from ..core.synthetic import SCENES  # the rendered worlds bear the same names (a test)
 from ..dds import apply_one_host_profile
 
 # The targets printed next to the figures (the issue's acceptance figures).
@@ -114,42 +116,42 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                               'tutorial baseline, the ROS nodes, the simulator',
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(p)
+    add_arguments(T.add_epilog(p))
     p.set_defaults(func=run)
     return p
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--json', default=None, help='write the results here')
-    p.add_argument('--frames', type=int, default=None,
+    p.add_argument('--frames', type=T.number(2, integer=True), default=None,
                    help='frames along the approach (default 60, quick 6)')
-    p.add_argument('--repeats', type=int, default=None,
+    p.add_argument('--repeats', type=T.positive_int, default=None,
                    help='passes over the frames per configuration (default 3, quick 1)')
     p.add_argument('--quick', action='store_true',
                    help='a few frames, short ROS runs and a short synthetic loop (for tests)')
-    p.add_argument('--scene', default='mixed', help='planar | general | mixed')
-    p.add_argument('--seed', type=int, default=0, help='scene seed')
-    p.add_argument('--params', default=None, help='ROS 2 params YAML (default: the package '
-                   'config/twoview_servo.yaml)')
-    p.add_argument('--cpu', type=int, default=None,
+    p.add_argument('--scene', default='mixed', choices=SCENES, help='the simulated world')
+    p.add_argument('--seed', type=T.seed, default=0, help='scene seed')
+    p.add_argument('--params', default=None, type=T.existing_path,
+                   help='ROS 2 params YAML (default: the package config/twoview_servo.yaml)')
+    p.add_argument('--cpu', type=T.non_negative_int, default=None,
                    help='the core the timings run on (default: the last one allowed)')
     p.add_argument('--loop', choices=('sim', 'synth', 'none'), default=None,
                    help='closed loop for final_error_m (default sim, quick synth)')
-    p.add_argument('--loop-duration', type=float, default=None,
+    p.add_argument('--loop-duration', type=T.positive_float, default=None,
                    help='simulated seconds of the closed loop (default 1.5 controller.T2, as '
                    'sim and synth; quick 10)')
-    p.add_argument('--loop-params', default=None,
+    p.add_argument('--loop-params', default=None, type=T.existing_path,
                    help='params YAML of the closed loop (default: config/sim_demo.yaml, made '
                    'for the rendered scene, with --loop sim; the --params file with synth)')
     p.add_argument('--no-ros', action='store_true', help='skip the ROS measurements')
-    p.add_argument('--rates', type=float, nargs='+', default=[30.0, 60.0],
+    p.add_argument('--rates', type=T.positive_float, nargs='+', default=[30.0, 60.0],
                    help='image rates (Hz) for the ROS measurements')
-    p.add_argument('--ros-duration', type=float, default=None,
+    p.add_argument('--ros-duration', type=T.positive_float, default=None,
                    help='seconds of images per rate (default 15, quick 2)')
-    p.add_argument('--ros-cpus', default='all',
+    p.add_argument('--ros-cpus', default='all', type=T.cpu_spec,
                    help="cores of the node processes: 'all' (those this process may use), "
                    "'same' (the timing core) or a list like 0,1")
-    p.add_argument('--domain-id', type=int, default=None,
+    p.add_argument('--domain-id', type=T.domain_id, default=None,
                    help=f'ROS_DOMAIN_ID (default: the environment, else {DEFAULT_DOMAIN_ID})')
     p.add_argument('--no-sim', action='store_true', help='skip the simulator fps / RTF')
     p.add_argument('--profile', action='store_true',
@@ -157,13 +159,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--load', action='store_true',
                    help='the load benchmark only: large frames at a high rate into the node '
                    'processes; memory growth, latency, drops, survival (see 6. above)')
-    p.add_argument('--load-duration', type=float, default=60.0,
+    p.add_argument('--load-duration', type=T.positive_float, default=60.0,
                    help='seconds of images in the load benchmark (default 60)')
-    p.add_argument('--load-rate', type=float, default=60.0,
+    p.add_argument('--load-rate', type=T.positive_float, default=60.0,
                    help='image rate (Hz) of the load benchmark (default 60)')
-    p.add_argument('--load-size', default='1920x1080', metavar='WxH',
+    p.add_argument('--load-size', default='1920x1080', metavar='WxH', type=T.image_size,
                    help='image size of the load benchmark (default 1920x1080)')
-    p.add_argument('--load-warmup', type=float, default=10.0,
+    p.add_argument('--load-warmup', type=T.non_negative_float, default=10.0,
                    help='seconds before the memory baseline of the load benchmark (default '
                    '10, at most a quarter of the run)')
     p.add_argument('--quiet', action='store_true', help='no progress lines on stderr')
@@ -1402,7 +1404,7 @@ def print_table(r: dict) -> None:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog='twoview-servo bench', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(ap)
+    add_arguments(T.add_epilog(ap))
     return run(ap.parse_args(argv))
 
 

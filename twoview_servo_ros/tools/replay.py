@@ -56,6 +56,7 @@ from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence
 
 import numpy as np
 
+from .. import cli_types as T
 from .. import layouts
 from ..bag import BagError, BagReader, BagWriter, qos_profile_yaml
 from ..bag import messages as M
@@ -63,6 +64,7 @@ from ..core.camera import PinholeCamera
 from ..core.estimation import TwoViewEstimator
 from ..core.features import FeatureMatcher
 from ..core.geometry_types import TwoViewGeometry
+from ..core.outcome import EXIT_BAD_INPUT, EXIT_RUNTIME
 from ..core.p3dx import VelocityLimits
 from ..core.servo import ServoLoop
 
@@ -88,6 +90,10 @@ RECORD_TOPICS = ('camera/image_raw:sensor_msgs/msg/Image',
 
 class ReplayError(Exception):
     """The bag lacks what a replay or a plot needs."""
+
+
+class ReplayUsageError(ReplayError):
+    """The command line asks for what cannot be done (exit code 2, bad input)."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -272,8 +278,8 @@ def choose_target(rec: Recorded, args: argparse.Namespace
         raise ReplayError(f'bag frame {i} could not be read again')
     if rec.target_msg is not None:
         return decode_image(rec.target_msg), f'bag topic {TARGET}'
-    raise ReplayError(f'no target image: give --target IMAGE or --target-from-bag TIME '
-                      f'(the bag has no {TARGET})')
+    raise ReplayUsageError(f'no target image: give --target IMAGE or --target-from-bag TIME '
+                           f'(the bag has no {TARGET})')
 
 
 def recorded_start_ns(rec: Recorded) -> Optional[int]:
@@ -390,7 +396,7 @@ def plot_replay(frames: Sequence[ReplayedFrame], recorded: Mapping[int, dict], p
 
 def _staging_dir(out: Path) -> Path:
     if out.exists():
-        raise ReplayError(f'{out} exists already; choose another --out')
+        raise ReplayUsageError(f'{out} exists already; choose another --out')
     out.parent.mkdir(parents=True, exist_ok=True)
     return Path(tempfile.mkdtemp(prefix=f'.{out.name}.partial-', dir=out.parent))
 
@@ -399,7 +405,7 @@ def replay(args: argparse.Namespace) -> int:
     bag = Path(args.bag)
     out = Path(args.out) if args.out else bag.parent / f'{bag.name}_replay'
     if out.exists():
-        raise ReplayError(f'{out} exists already; choose another --out')
+        raise ReplayUsageError(f'{out} exists already; choose another --out')
     configs, limits = load_node_configs(args.params)
     rec = read_run(str(bag), need_images=True)
     if rec.camera is None:
@@ -513,7 +519,7 @@ def _guarded(fn):
         except (BagError, ReplayError, ValueError, OSError) as exc:
             print(f"twoview-servo {getattr(args, 'cmd', fn.__name__)}: error: {exc}",
                   file=sys.stderr)
-            return 1
+            return EXIT_BAD_INPUT if isinstance(exc, ReplayUsageError) else EXIT_RUNTIME
     return run
 
 
@@ -521,21 +527,24 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser('replay', help='run the pipeline open loop over a recorded bag and '
                        'compare with the recorded commands',
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('bag', help='rosbag2 directory (MCAP or sqlite3)')
+    T.add_epilog(p)
+    p.add_argument('bag', type=T.existing_path, help='rosbag2 directory (MCAP or sqlite3)')
     g = p.add_mutually_exclusive_group()
     g.add_argument('--target', metavar='IMAGE', help='target image file')
-    g.add_argument('--target-from-bag', metavar='TIME', type=float,
+    g.add_argument('--target-from-bag', metavar='TIME', type=T.non_negative_float,
                    help='take the target from the bag frame nearest TIME s after its first')
-    g.add_argument('--target-stamp', metavar='SEC', type=float,
+    g.add_argument('--target-stamp', metavar='SEC', type=T.non_negative_float,
                    help='take the target from the bag frame with the header stamp nearest '
                    'SEC (as `sim` logs "target from image stamp SEC")')
-    p.add_argument('--params', help='ROS 2 params YAML (default: the package config)')
+    p.add_argument('--params', type=T.existing_path,
+                   help='ROS 2 params YAML (default: the package config)')
     p.add_argument('--out', metavar='DIR', help='output directory (default: BAG_replay)')
-    p.add_argument('--tolerance', type=float, default=None,
+    p.add_argument('--tolerance', type=T.non_negative_float, default=None,
                    help='exit 3 when max |dv| or |dw| exceeds this')
     p.set_defaults(func=_guarded(replay))
-    p = sub.add_parser('plot', help='paper-style figure of a recorded run')
-    p.add_argument('bag', help='rosbag2 directory with servo/state (and odom)')
+    p = T.add_epilog(sub.add_parser('plot', help='paper-style figure of a recorded run'))
+    p.add_argument('bag', type=T.existing_path,
+                   help='rosbag2 directory with servo/state (and odom)')
     p.add_argument('--out', metavar='PNG', help='output PNG (default: BAG_run.png)')
     p.set_defaults(func=_guarded(plot))
 

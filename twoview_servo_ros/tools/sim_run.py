@@ -45,10 +45,12 @@ from typing import Any, Optional
 
 import numpy as np
 
+from .. import cli_types as T
 from ..core import params as core_params
 from ..core.params import default_params_path
 from ..core.frames import Pose2D, ros_to_paper
 from ..core.metrics import summarise
+from ..core.synthetic import SCENES  # the rendered worlds bear the same names (a test)
 from ..dds import apply_one_host_profile
 
 CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
@@ -60,33 +62,34 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                               'ROS 2 nodes (separate processes, lockstep)',
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(p)
+    add_arguments(T.add_epilog(p))
     p.set_defaults(func=run)
     return p
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--start', nargs=3, type=float, metavar=('X', 'Z', 'PHI_DEG'),
+    p.add_argument('--start', nargs=3, type=T.finite_float, metavar=('X', 'Z', 'PHI_DEG'),
                    default=[1.0, -3.0, 0.0], help='start pose, paper frame (m, m, deg)')
-    p.add_argument('--scene', default='mixed', help='planar | general | mixed')
+    p.add_argument('--scene', default='mixed', choices=SCENES, help='the simulated world')
     p.add_argument('--controller', choices=sorted(CONTROLLERS), default='switching',
                    help='switching (the params file policy), or one law alone')
-    p.add_argument('--seed', type=int, default=0, help='scene seed')
-    p.add_argument('--duration', type=float, default=None,
+    p.add_argument('--seed', type=T.seed, default=0, help='scene seed')
+    p.add_argument('--duration', type=T.positive_float, default=None,
                    help='simulated seconds (default 1.5 controller.T2, as synth; the run '
                    'ends at convergence)')
     p.add_argument('--json', default=None, help='write the summary here')
     p.add_argument('--plot', default=None, help='write the PNG plot here')
-    p.add_argument('--params', default=None, help='ROS 2 params YAML (default: the package '
-                   'config/twoview_servo.yaml)')
-    p.add_argument('--lockstep-timeout', type=float, default=5.0,
+    p.add_argument('--params', default=None, type=T.existing_path,
+                   help='ROS 2 params YAML (default: the package config/twoview_servo.yaml)')
+    p.add_argument('--lockstep-timeout', type=T.positive_float, default=5.0,
                    help='wall seconds the simulator waits for cmd_vel before stepping')
-    p.add_argument('--setup-timeout', type=float, default=60.0,
+    p.add_argument('--setup-timeout', type=T.positive_float, default=60.0,
                    help='wall seconds for the nodes to come up and the target to be taught')
     p.add_argument('--log-dir', default=None, help="keep the nodes' logs here")
     p.add_argument('--record', metavar='DIR', default=None,
                    help='record the run to this rosbag2 directory (bag_record, MCAP)')
-    p.add_argument('--fault-kill-matcher', nargs=2, type=float, metavar=('AT', 'DOWN'),
+    p.add_argument('--fault-kill-matcher', nargs=2, type=T.non_negative_float,
+                   metavar=('AT', 'DOWN'),
                    default=None, help='SIGKILL feature_matcher at servo time AT (simulated '
                    's) and start it again DOWN simulated s later, with the same target')
     p.add_argument('--quiet', action='store_true', help='no progress lines')

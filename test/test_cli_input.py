@@ -1,0 +1,137 @@
+"""Bad command-line input fails at once with exit code 2 and a message naming the option; the
+exit codes are the same, and documented, for every subcommand. No ROS, no simulator."""
+import argparse
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from twoview_servo_ros import cli, cli_types
+from twoview_servo_ros.core import synthetic
+from twoview_servo_ros.core.outcome import EXIT_CODES_HELP
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# (argv, the option the message must name, a word of the reason)
+BAD = [
+    (['synth', '--duration', '-5'], '--duration', 'range'),
+    (['synth', '--duration', '0'], '--duration', 'range'),
+    (['synth', '--start', 'nan', '-3', '0'], '--start', 'finite'),
+    (['synth', '--start', '1', 'inf', '0'], '--start', 'finite'),
+    (['synth', '--noise-px', '-3'], '--noise-px', 'range'),
+    (['synth', '--focal-scale', '0'], '--focal-scale', 'range'),
+    (['synth', '--rho', '0'], '--rho', 'range'),
+    (['synth', '--seed', '-1'], '--seed', 'range'),
+    (['synth', '--seed', '1.5'], '--seed', 'integer'),
+    (['synth', '--params', 'no/such/file.yaml'], '--params', 'does not exist'),
+    (['paper', '--seed', 'x'], '--seed', 'integer'),
+    (['sweep', '--n', '0'], '--n', 'range'),
+    (['sweep', '--workers', '0'], '--workers', 'range'),
+    (['sweep', '--noise-px', 'nan'], '--noise-px', 'finite'),
+    (['sim', '--scene', 'nowhere'], '--scene', 'invalid choice'),
+    (['sim', '--duration', 'nan'], '--duration', 'finite'),
+    (['sim', '--lockstep-timeout', '0'], '--lockstep-timeout', 'range'),
+    (['sim', '--setup-timeout', '-1'], '--setup-timeout', 'range'),
+    (['sim', '--fault-kill-matcher', '8', '-3'], '--fault-kill-matcher', 'range'),
+    (['bench', '--frames', '1'], '--frames', 'range'),
+    (['bench', '--repeats', '0'], '--repeats', 'range'),
+    (['bench', '--scene', 'nowhere'], '--scene', 'invalid choice'),
+    (['bench', '--rates', '30', '-1'], '--rates', 'range'),
+    (['bench', '--ros-duration', '0'], '--ros-duration', 'range'),
+    (['bench', '--ros-cpus', 'a,b'], '--ros-cpus', 'core numbers'),
+    (['bench', '--domain-id', '300'], '--domain-id', 'range'),
+    (['bench', '--cpu', '-1'], '--cpu', 'range'),
+    (['bench', '--load-size', '10x10'], '--load-size', '[16, 8192]'),
+    (['bench', '--load-size', 'big'], '--load-size', 'WxH'),
+    (['bench', '--load-rate', '0'], '--load-rate', 'range'),
+    (['bench', '--load-warmup', '-1'], '--load-warmup', 'range'),
+    (['replay', 'no/such/bag'], 'bag', 'does not exist'),
+    (['replay', '.', '--target-stamp', '-1'], '--target-stamp', 'range'),
+    (['replay', '.', '--tolerance', 'nan'], '--tolerance', 'finite'),
+    (['plot', 'no/such/bag'], 'bag', 'does not exist'),
+]
+
+
+@pytest.mark.parametrize('argv,option,why', BAD, ids=[' '.join(b[0]) for b in BAD])
+def test_bad_input_exits_2_naming_the_option(argv, option, why, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2, err
+    assert f'argument {option}' in err and why in err, err
+    assert 'Traceback' not in err
+
+
+@pytest.mark.parametrize('text,value', [('3', 3.0), ('-2.5', -2.5), ('1e-3', 1e-3)])
+def test_finite_numbers_pass(text, value):
+    assert cli_types.finite_float(text) == value
+
+
+@pytest.mark.parametrize('parse,text', [
+    (cli_types.positive_float, '0'), (cli_types.positive_float, '-0.0'),
+    (cli_types.non_negative_float, '-1e-9'), (cli_types.positive_int, '0'),
+    (cli_types.number(0.0, 1.0, hi_open=True), '1'), (cli_types.finite_float, 'nan'),
+    (cli_types.finite_float, '-inf'), (cli_types.positive_int, '2.0')])
+def test_bounds_are_exact(parse, text):
+    with pytest.raises(argparse.ArgumentTypeError):
+        parse(text)
+    assert cli_types.number(0.0, 1.0, hi_open=True)('0') == 0.0
+    assert cli_types.positive_float('1e-12') == 1e-12
+
+
+def subcommands() -> dict[str, argparse.ArgumentParser]:
+    ap = cli.build_parser()
+    action = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+def test_every_subcommand_documents_the_exit_codes():
+    subs = subcommands()
+    assert {'synth', 'paper', 'sweep', 'sim', 'bench', 'replay', 'plot'} <= set(subs)
+    for name, p in subs.items():
+        text = ' '.join(p.format_help().split())
+        assert EXIT_CODES_HELP in text, name
+    assert EXIT_CODES_HELP in ' '.join(cli.build_parser().format_help().split())
+
+
+def test_every_numeric_option_has_a_checking_type():
+    """No option of any subcommand parses with a bare float or int (which take nan, inf
+    and negatives); every enumeration is a choices list."""
+    for name, p in subcommands().items():
+        for a in p._actions:
+            assert a.type not in (float, int), (name, a.dest)
+            if a.dest in ('scene', 'controller', 'policy', 'loop'):
+                assert a.choices, (name, a.dest)
+
+
+def test_the_scene_names_are_those_of_the_rendered_worlds():
+    from twoview_servo_ros.sim import scenes
+    assert set(synthetic.SCENES) == set(scenes.SCENES)
+
+
+def test_synth_exits_3_when_it_does_not_converge(capsys):
+    assert cli.main(['synth', '--start', '1', '-3', '0', '--duration', '2']) == 3
+    assert 'converged=False' in capsys.readouterr().out
+
+
+def make_demo(tmp_path: Path, code: int) -> subprocess.CompletedProcess:
+    """`make demo` with a stand-in twoview-servo that exits ``code`` (and an up-to-date venv
+    stamp, so make does not build one)."""
+    venv = tmp_path / 'venv'
+    (venv / 'bin').mkdir(parents=True)
+    exe = venv / 'bin' / 'twoview-servo'
+    exe.write_text(f'#!/bin/sh\nexit {code}\n')
+    exe.chmod(0o755)
+    (venv / '.installed').touch()
+    return subprocess.run(['make', '-s', '-C', str(ROOT), 'demo', f'VENV={venv}',
+                           f'OUT={tmp_path / "out"}'], capture_output=True, text=True,
+                          timeout=60, env=dict(os.environ, MAKEFLAGS=''))
+
+
+@pytest.mark.parametrize('code', [0, 1, 3])
+def test_make_demo_fails_when_the_run_does_not_converge(tmp_path, code):
+    proc = make_demo(tmp_path, code)
+    assert (proc.returncode == 0) == (code == 0), proc.stderr
+    if code == 3:
+        assert 'not converged' in proc.stderr
