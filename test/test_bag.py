@@ -373,17 +373,38 @@ def corrupt(path: Path, kind: str, pos: int, values: list[int]) -> None:
     path.write_bytes(bytes(data))
 
 
+def read_raw(path: Path) -> list[tuple[str, int, bytes]]:
+    with BagReader(path) as r:
+        _ = r.topics, r.duration_ns
+        return [(m.topic, m.stamp_ns, bytes(m.message)) for m in r.messages(raw=True)]
+
+
+def layout(content: list[tuple[str, int, bytes]]) -> list[tuple[str, int]]:
+    """What a corruption must not change unnoticed: the messages, their topics, order and
+    sizes. (Values inside a message, payload bytes and sqlite3's stamp cells, carry no
+    checksum in either storage as written here: a flipped one reads back silently.)"""
+    return [(topic, len(data)) for topic, _, data in content]
+
+
 def check_corruption(bag: Path, case: tuple) -> None:
+    """A corruption is reported as a BagError with a message, or it left the bag's layout
+    intact (see ``layout``); never another exception, never a silently shorter, longer or
+    reshuffled bag."""
     target, kind, pos, values = case
+    original = read_raw(bag)
     with tempfile.TemporaryDirectory() as tmp:
         copy = Path(tmp) / 'bag'
         shutil.copytree(bag, copy)
         victim = copy / 'metadata.yaml' if target == 'metadata' else storage_file(copy)
         corrupt(victim, kind, pos, values)
         try:
-            read_everything(copy)
+            got = read_raw(copy)
         except BagError as exc:
             assert str(exc)  # a readable message, never any other exception type
+            return
+        assert layout(got) == layout(original), f'corruption {case} went undetected'
+        if kind == 'truncate':  # nothing may be lost silently
+            assert got == original, f'truncation {case} lost data silently'
 
 
 def corrupt_settings(n: int) -> settings:

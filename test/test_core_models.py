@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import example, given, settings, strategies as st
+from hypothesis import assume, example, given, settings, strategies as st
 
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.estimation import EstimatorConfig, estimate
@@ -37,8 +37,7 @@ def test_epipoles_match_estimated_F(pose, seed):
     tgt, vt = CAM.project(P, Pose2D(0, 0, 0))
     cur, vc = CAM.project(P, pose)
     m = vt & vc
-    if m.sum() < 30:
-        return
+    assume(m.sum() >= 30)  # enough of the points in both views (hypothesis counts it)
     g = estimate(cur[m], tgt[m], CAM, EstimatorConfig(f_method='magsac', planar_ratio=1.0))
     e_cx, e_tx = epipoles(pose, CAM.alpha_x)
     assert g.n_matches == m.sum()
@@ -58,8 +57,7 @@ def test_homography_direction_and_elements(pose, seed, d):
     tgt, vt = CAM.project(P, Pose2D(0, 0, 0))
     cur, vc = CAM.project(P, pose)
     m = vt & vc
-    if m.sum() < 20:
-        return
+    assume(m.sum() >= 20)  # enough of the points in both views (hypothesis counts it)
     g = estimate(cur[m], tgt[m], CAM)
     H = homography(pose, np.array([0.0, 0.0, -1.0]), d, CAM.alpha_x)
     assert g.h_valid

@@ -95,12 +95,17 @@ def test_node_in_graph(procs, probe, module):
     if not ok and procs[module].poll() is not None:
         pytest.fail(f'{module} exited: {procs[module].stdout.read()}')
     assert ok, f'{name} not in the graph'
-    if service is not None:
+    if service is None:
+        return
+    res = call(probe, service, 20.0)
+    # the matcher can take a target only once a frame of the (real-time) sim has come: ask
+    # again until one has; it must then succeed (the sim publishes at 10 Hz)
+    end = time.monotonic() + 30.0
+    while module == 'matcher_node' and not res.success and time.monotonic() < end:
+        assert 'no image' in res.message, res.message
+        time.sleep(0.5)
         res = call(probe, service, 20.0)
-        if module == 'matcher_node':  # whether a frame of the (real-time) sim came yet
-            assert res.success or 'no image' in res.message, res.message
-        else:
-            assert res.success, res.message
+    assert res.success, res.message
 
 
 def test_sigint_exits_zero(procs):

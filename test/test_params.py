@@ -21,9 +21,24 @@ def test_params_file_builds_and_matches_the_dataclass_defaults():
                     f'is {getattr(default, f.name)!r}')
 
 
-def test_node_sections_override_the_shared_ones():
+def test_node_sections_override_the_shared_ones(tmp_path):
+    """A key in both ``/**`` and a node's section: that node reads its own value, every other
+    reader the shared one; keys only in ``/**`` reach every node (both spellings of the node
+    section, with and without the leading slash)."""
+    path = tmp_path / 'p.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    controller: {T2: 80.0, T1: 40.0}\n'
+                    '/switching_controller:\n  ros__parameters:\n    controller: {T2: 90.0}\n'
+                    'model_estimator:\n  ros__parameters:\n    controller: {T2: 70.0}\n')
+    own = params.load_params_file(path, 'switching_controller')
+    assert own['controller.T2'] == 90.0 and own['controller.T1'] == 40.0
+    assert params.load_params_file(path, 'model_estimator')['controller.T2'] == 70.0
+    assert params.load_params_file(path, 'feature_matcher')['controller.T2'] == 80.0
+    assert params.load_params_file(path)['controller.T2'] == 80.0
+    # the package file: the simulator's own section adds its keys to the shared ones
     flat = params.load_params_file(params.default_params_path(), 'p3dx_sim')
-    assert flat['scene'] in ('planar', 'general', 'mixed')
+    shared = params.load_params_file(params.default_params_path())
+    assert 'scene' not in shared and flat['scene'] in ('planar', 'general', 'mixed')
+    assert flat['controller.T2'] == shared['controller.T2']
 
 
 @pytest.mark.parametrize('key,value', [('controller.T2', 0.0), ('controller.k_c', 100.0),

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from twoview_servo_ros.core.p3dx import VelocityLimits
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -63,8 +65,16 @@ def test_closed_loop_from_paper_start(tmp_path):
     assert len(rows) >= n_expected, (len(rows), s['duration_s'])
     v = np.array([r['v'] for r in rows])
     w = np.array([r['w'] for r in rows])
-    assert np.abs(v).max() <= 1.2 + 1e-9 and np.abs(w).max() <= 5.2 + 1e-9
-    assert np.abs(np.diff(v)).max() <= 0.3 * 0.1 + 1e-9   # a_max dt
+    dt = np.diff([r['stamp'] for r in rows])
+    limits = VelocityLimits()
+    assert np.abs(v).max() <= limits.v_max + 1e-9 and np.abs(w).max() <= limits.w_max + 1e-9
+    # the acceleration limits over the frames' own stamp intervals (a frame lost or a dt
+    # taken from another clock shows here), and the limit binds on the way: without the
+    # saturation the commands would break it, so this check can fail
+    dv, dw = np.abs(np.diff(v)), np.abs(np.diff(w))
+    assert np.all(dv <= limits.a_max * dt + 1e-9), (dv - limits.a_max * dt).max()
+    assert np.all(dw <= limits.alpha_max * dt + 1e-9), (dw - limits.alpha_max * dt).max()
+    assert np.any(dv >= 0.99 * limits.a_max * dt), 'the acceleration limit never bound'
     assert s['max_velocity_jump_at_switch']['v_mps'] <= 0.03 + 1e-9
     assert_converged(s)
 
