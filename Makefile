@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv demo test synth paper sweep bench load clean colcon
+.PHONY: venv demo test synth paper sweep bench load mutate clean colcon
 
 venv: $(STAMP)
 
@@ -42,6 +42,12 @@ bench: $(STAMP)
 load: $(STAMP)
 	mkdir -p $(OUT)
 	$(VENV)/bin/twoview-servo bench --load --json $(OUT)/load.json
+
+# seeded bugs in the core, one at a time: each must fail the fast core tests (a table of the
+# mutants and the test that caught each; exit code 3 when one survived)
+mutate: $(STAMP)
+	mkdir -p $(OUT)
+	$(PY) -m twoview_servo_ros.tools.mutate --json $(OUT)/mutate.json
 
 test: $(STAMP)
 	$(PY) -m pytest -q test

@@ -28,18 +28,20 @@ def non_negative(x) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x) and x >= 0
 
 
-def run_bench(argv, codes=(0,)) -> None:
+def run_bench(argv, codes=(0,)) -> int:
     env_before = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     affinity = os.sched_getaffinity(0)
     try:
-        assert cli.main(argv) in codes
+        rc = cli.main(argv)
+        assert rc in codes
     finally:
         if env_before is None:
             os.environ.pop('ROS_AUTOMATIC_DISCOVERY_RANGE', None)
         else:
             os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env_before
     assert os.sched_getaffinity(0) == affinity  # the bench unpins itself
+    return rc
 
 
 @pytest.fixture(scope='module')
@@ -59,7 +61,15 @@ def test_vision_figures(result):
     for key in ('per_frame_ms', 'baseline_per_frame_ms'):
         assert positive(result[key]['median']) and positive(result[key]['p99'])
         assert result[key]['p99'] >= result[key]['median']
-    assert positive(result['speedup_vs_baseline'])
+    # the tutorial recomputes SIFT on the target every frame: 10-16x slower here, so 2x is
+    # far inside what a loaded machine does to both (a broken timer or cache is not)
+    assert result['speedup_vs_baseline'] > 2.0
+    assert result['per_frame_ms']['median'] < result['baseline_per_frame_ms']['median']
+    sb = result['strong_baseline']
+    assert positive(sb['per_frame_ms']['median']) and sb['per_frame_ms']['p99'] >= \
+        sb['per_frame_ms']['median']
+    assert sb['speedup'] == pytest.approx(sb['per_frame_ms']['median']
+                                          / result['per_frame_ms']['median'])
     for s in STAGES:
         assert non_negative(result['stages_ms'][s]), s
         assert non_negative(result['baseline_stages_ms'][s]), s
@@ -79,6 +89,103 @@ def test_accuracy_figures(result):
             assert non_negative(acc[f'{k}_median_abs_error']), (name, k)
         assert positive(result['final_error_m'][name])
     assert len(result['frames']['ours']) == result['meta']['frames'] == 4
+    ours = result['accuracy']['ours']
+    # the package's estimates against the analytic model (a sign or a scale error in the
+    # estimator, the codecs or the model shows here): errors measured 1-1.5 px, 0.3 px, 0.002
+    assert ours['f_valid_fraction'] >= 0.75 and ours['h_valid_fraction'] >= 0.75
+    assert ours['e_cx_px_median_abs_error'] < 5.0 and ours['e_tx_px_median_abs_error'] < 5.0
+    assert ours['h13_px_median_abs_error'] < 3.0 and ours['h33_median_abs_error'] < 0.02
+    # ours fits the dominant wall (12 m ahead): the wall is the right reference for its H
+    assert ours['d_over_nz_fitted'] == pytest.approx(-12.0, rel=0.2)
+
+
+def test_common_frame_accuracy(result):
+    """Ours against the strong and the tutorial baselines on the frames valid for both:
+    the same keys as accuracy.ours, medians over the common frames only."""
+    keys = {f'{k}_median_abs_error' for k in ('e_cx_px', 'e_tx_px', 'h13_px', 'h33')}
+    sb, bc = result['strong_baseline'], result['baseline_common']
+    for ac, other in ((sb['accuracy_common'], 'strong'), (bc['accuracy_common'], 'tutorial')):
+        assert set(ac) == {'ours', other}
+        for name in ac:
+            assert keys <= set(ac[name]) and keys <= set(result['accuracy']['ours'])
+    n = result['meta']['frames']
+    assert 1 <= sb['common_frames'] <= n and 1 <= sb['common_frames_h'] <= n
+    frames = result['frames']
+    both = [k for k in range(n) if frames['ours'][k]['f_valid'] and frames['strong'][k]['f_valid']]
+    assert len(both) == sb['common_frames']
+    med = float(np.median([frames['strong'][k]['e_cx_px'] for k in both]))
+    assert sb['accuracy_common']['strong']['e_cx_px_median_abs_error'] == pytest.approx(med)
+    # ours no worse than the strong baseline on the epipoles, on the same frames
+    # (measured here: 1.1 / 1.5 px against 8.5 / 10 px)
+    for k in ('e_cx_px', 'e_tx_px'):
+        o = sb['accuracy_common']['ours'][f'{k}_median_abs_error']
+        st_ = sb['accuracy_common']['strong'][f'{k}_median_abs_error']
+        assert o <= st_ + 0.5, (k, o, st_)
+
+
+def test_fit_plane_recovers_the_plane_of_exact_elements():
+    from twoview_servo_ros.core import models
+    from twoview_servo_ros.core.frames import Pose2D
+    from twoview_servo_ros.core.geometry_types import TwoViewGeometry
+    alpha = 554.0
+    poses = bench.approach_poses(6)
+    geoms = []
+    for p in poses:
+        H = models.homography(p, np.array([0.0, 0.0, -1.0]), 5.0, alpha)
+        geoms.append(TwoViewGeometry(stamp=0.0, n_matches=50, H=H, h_valid=True))
+    geoms.append(TwoViewGeometry(stamp=0.0, n_matches=3))  # an invalid frame is ignored
+    assert bench.fit_plane(geoms, poses + [Pose2D(1.0, -2.0, 0.1)], alpha) == \
+        pytest.approx(-5.0, rel=1e-6)
+    assert math.isnan(bench.fit_plane(geoms[-1:], poses[:1], alpha))
+
+
+def test_latency_ratio_subtracts_the_compute_of_the_same_run():
+    ros = {'rates': [{'rate_hz': 30.0, 'latency_ms': {'median': 22.0, 'p99': 80.0},
+                      'hop_latency_ms': {}}],
+           'machine_stalls': {'stalls_per_s': 2.0, 'longest_ms': 60.0}}
+    lr = bench.latency_ratio(ros, {'median': 11.0, 'p99': 20.0})
+    r = lr['rates'][0]
+    assert r['dds_overhead_ms'] == {'median': 11.0, 'p99': 60.0}
+    assert r['latency_over_compute'] == {'median': 2.0, 'p99': 4.0}
+    assert lr['machine_stalls'] == {'stalls_per_s': 2.0, 'longest_ms': 60.0}
+
+
+def test_ros_rate_counts_the_frames_without_a_geometry():
+    """_ros_rate against a fake node graph that answers every third frame with nothing,
+    and one frame of an earlier rate late: dropped = the frames of this rate without a
+    geometry, counted from the stamps, not from the other counters."""
+    rec = {'published': {}, 'cmd': [], 'geom': [], 'n_pub': 0, 'geom_at': {},
+           'matches_at': {}}
+    rec['published'][1] = (1000, 0)    # a frame of an earlier rate, answered late
+    rec['geom'].append((1, 50))
+    rec['cmd'].append((1, 2000, 1))
+    sent = []
+
+    def publish(k):
+        ns = (10_000 + k) * 1000
+        rec['published'][ns // 1000] = (ns, rec['n_pub'])
+        rec['n_pub'] += 1
+        sent.append(ns // 1000)
+        return ns
+
+    class Ex:
+        def spin_once(self, timeout_sec=0.0):
+            while sent:
+                key = sent.pop(0)
+                k = key - 10_000
+                if k % 3 == 2:
+                    continue                      # dropped: no geometry, no command
+                rec['matches_at'][key] = key * 1000 + 1_000_000
+                rec['geom'].append((key, 40))
+                rec['geom_at'][key] = key * 1000 + 2_000_000
+                rec['cmd'].append((key, key * 1000 + 5_000_000, rec['n_pub']))
+
+    r = bench._ros_rate(Ex(), rec, publish, 200.0, 0.1)
+    n = r['published']
+    assert n >= 10
+    assert r['dropped_frames'] == sum(1 for k in range(n) if k % 3 == 2)
+    assert r['geometry'] == r['commands'] == n - r['dropped_frames']
+    assert r['latency_ms']['median'] == pytest.approx(5.0)
 
 
 def test_sim_figures(result):
@@ -140,9 +247,11 @@ NODES = {'feature_matcher', 'model_estimator', 'switching_controller'}
 def load_result(tmp_path_factory):
     out = tmp_path_factory.mktemp('load') / 'load.json'
     # 3 = a target missed (e.g. latency on a loaded machine): still a complete result
-    run_bench(['bench', '--load', '--load-duration', '4', '--frames', '3', '--json', str(out),
-               '--quiet', '--domain-id', str(LOAD_DOMAIN_ID)], codes=(0, 3))
-    return json.loads(out.read_text())
+    rc = run_bench(['bench', '--load', '--load-duration', '4', '--frames', '3', '--json',
+                    str(out), '--quiet', '--domain-id', str(LOAD_DOMAIN_ID)], codes=(0, 3))
+    r = json.loads(out.read_text())
+    r['_rc'] = rc
+    return r
 
 
 def test_load_subcommand_defaults():
@@ -160,7 +269,10 @@ def test_load_nodes_survive_and_answer(load_result):
     assert r['checks']['no_crash'] is True
     assert positive(r['input_hz']) and r['published'] > 0
     assert 0 < r['answered'] <= r['geometry'] <= r['published']
-    assert r['dropped'] == r['published'] - r['geometry']
+    # the exit code says what the checks say: 3 only for a target missed, and never for a
+    # node lost (a crash fails this test whatever the machine's load)
+    assert r['_rc'] == (0 if r['pass'] else 3)
+    assert r['checks']['no_crash']
     lat = r['latency_ms']
     assert positive(lat['median']) and lat['median'] <= lat['p99'] <= lat['max']
     assert set(r['checks']) == {'memory', 'latency', 'no_crash'}

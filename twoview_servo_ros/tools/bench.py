@@ -13,7 +13,12 @@ What is measured (all in one run, so the figures share the machine's load):
      target's features computed once, one grey conversion, the numpy message codecs;
    - ``baseline``, as a tutorial writes it: SIFT, FLANN kd-tree knn with Lowe's ratio 0.7,
      ``findFundamentalMat(FM_RANSAC, 3 px, 0.99)``, ``findHomography(RANSAC, 5 px)``, the
-     target's grey image and features recomputed for every frame.
+     target's grey image and features recomputed for every frame;
+   - ``strong`` (JSON ``strong_baseline``), the best standard OpenCV pipeline a user would
+     write instead: the target's ORB features computed once (OpenCV's ORB defaults but
+     ``nfeatures`` = ours), brute-force Hamming knn with the ratio test (ours' ratio),
+     ``findFundamentalMat(USAC_MAGSAC)`` and ``findHomography(USAC_MAGSAC)`` at ours'
+     thresholds. ``speedup`` = its time / ours.
 
    Both feed the same ``SwitchingController`` (servo clock 10 Hz) and the same codecs.
    ``per_frame_ms`` is the end-to-end time of a frame (median over the repeats, then median
@@ -24,7 +29,13 @@ What is measured (all in one run, so the figures share the machine's load):
 3. Accuracy on the same frames: the estimated epipoles (e_cx, e_tx) and homography elements
    (h13, h33) against the analytic planar-motion model (``core.models``; the plane is the
    scene's dominant wall, ``d_pi / n_z = -wall_x``), median absolute errors over the frames
-   where the model is valid, and the fraction of valid frames. ``final_error_m`` is the
+   where the model is valid, and the fraction of valid frames. ``accuracy_common`` (in
+   ``strong_baseline`` and ``baseline_common``) takes the medians over the frames valid for
+   both pipelines only (``common_frames``: F valid for both; ``common_frames_h``: H). The H
+   errors are also given against the plane each estimate fits (``*_fitted``, the plane
+   ``d_over_nz_fitted`` from eq. 9, see ``fit_plane``): ours fits the wall, so the wall is
+   its right reference; a pipeline that locks on a nearer box is off the wall's model by
+   the choice of plane. ``final_error_m`` is the
    final distance to the target of a closed loop run with each configuration: ``--loop sim``
    runs it in the PyBullet world in this process (10 Hz camera, the core objects the nodes
    use, the controller of ``--loop-params``, by default config/sim_demo.yaml: the tuning the
@@ -40,6 +51,9 @@ What is measured (all in one run, so the figures share the machine's load):
    trend, and each node's peak RSS (VmHWM). Before the nodes start, a bare busy loop on each
    of their cores measures how often and how long this machine takes the CPU away (stalls
    over 10 ms; under a virtual machine, the hypervisor's): no pipeline's p99 beats that.
+   ``latency_ratio``: per rate, the latency beside ours' in-process time of the same run
+   (2.), the DDS overhead (latency - compute) and latency / compute, median and p99, with
+   the machine's stalls beside them.
 5. Simulator: render fps at 640x480 and 320x240 (TinyRenderer, one core) and the real-time
    factor of physics + rendering with a 10 Hz camera.
 
@@ -60,8 +74,10 @@ Timings are pinned to one core (``--cpu``); the ROS nodes run on ``--ros-cpus``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import cProfile
 import dataclasses
+import fcntl
 import json
 import math
 import os
@@ -70,7 +86,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Callable, Iterator, Optional, Sequence
 
 import cv2
 import numpy as np
@@ -92,6 +108,7 @@ from ..dds import apply_one_host_profile
 TARGETS = {
     'per_frame_median_ms': 15.0,     # vision + control at 640x480, one core
     'speedup_vs_baseline': 3.0,      # at equal or better accuracy
+    'speedup_vs_strong': 1.25,       # the strong baseline, epipole errors no worse
     'ros_latency_median_ms': 25.0,   # at 30 Hz, no backlog
     'ros_latency_p99_ms': 50.0,
     'sim_real_time_factor': 1.0,     # 10 Hz camera, 640x480
@@ -153,6 +170,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "'same' (the timing core) or a list like 0,1")
     p.add_argument('--domain-id', type=T.domain_id, default=None,
                    help=f'ROS_DOMAIN_ID (default: the environment, else {DEFAULT_DOMAIN_ID})')
+    p.add_argument('--ros-lock', metavar='FILE', default=None,
+                   help='hold an exclusive flock on FILE during the ROS part only (to share '
+                   'one machine with other DDS runs without holding it for the whole bench)')
     p.add_argument('--no-sim', action='store_true', help='skip the simulator fps / RTF')
     p.add_argument('--profile', action='store_true',
                    help='add the cProfile hot spots of each configuration')
@@ -448,9 +468,8 @@ class BaselinePipeline:
 
     name = 'baseline'
     RATIO = 0.7
-    F_THRESHOLD_PX = 3.0
-    F_CONFIDENCE = 0.99
-    H_THRESHOLD_PX = 5.0
+    F_METHOD, F_THRESHOLD_PX, F_CONFIDENCE = cv2.FM_RANSAC, 3.0, 0.99
+    H_METHOD, H_THRESHOLD_PX = cv2.RANSAC, 5.0
 
     def __init__(self, configs: dict, camera: PinholeCamera, target_rgb: np.ndarray,
                  codec: Codec) -> None:
@@ -511,16 +530,16 @@ class BaselinePipeline:
         t = self.camera.centred(tgt)
         cv2.setRNGSeed(0)  # not in a tutorial; keeps the benchmark reproducible
         t0 = time.perf_counter()
-        F, fmask = cv2.findFundamentalMat(t, c, cv2.FM_RANSAC, self.F_THRESHOLD_PX,
+        F, fmask = cv2.findFundamentalMat(t, c, self.F_METHOD, self.F_THRESHOLD_PX,
                                           self.F_CONFIDENCE)
         t1 = time.perf_counter()
-        H, hmask = cv2.findHomography(t, c, cv2.RANSAC, self.H_THRESHOLD_PX)
+        H, hmask = cv2.findHomography(t, c, self.H_METHOD, self.H_THRESHOLD_PX)
         t2 = time.perf_counter()
         timer.add('F', t1 - t0)
         timer.add('H', t2 - t1)
         kw: dict[str, Any] = {}
         f_valid = h_valid = False
-        if F is not None and F.shape == (3, 3):
+        if F is not None and F.shape == (3, 3) and fmask is not None:
             F = F / np.linalg.norm(F)
             f_in = int(fmask.sum())
             _, _, vt = np.linalg.svd(F)
@@ -539,7 +558,7 @@ class BaselinePipeline:
                       f_residual_px=res if f_valid else math.nan)
             if not f_valid:
                 kw['F'] = np.full((3, 3), np.nan)
-        if H is not None and H.shape == (3, 3) and abs(H[1, 1]) > 1e-12:
+        if H is not None and H.shape == (3, 3) and abs(H[1, 1]) > 1e-12 and hmask is not None:
             H = H / H[1, 1]
             h_in = int(hmask.sum())
             m = hmask.ravel().astype(bool)
@@ -549,6 +568,69 @@ class BaselinePipeline:
                       h_residual_px=res if h_valid else math.nan)
         return TwoViewGeometry(stamp=stamp, n_matches=n, f_valid=f_valid, h_valid=h_valid,
                                **kw)
+
+
+class StrongBaselinePipeline(BaselinePipeline):
+    """The best standard OpenCV pipeline a user would write: the target's ORB features
+    computed once, brute-force Hamming knn with Lowe's ratio test, F by ``USAC_MAGSAC``, H by
+    ``findHomography(USAC_MAGSAC)``.
+
+    ORB is OpenCV's default except ``nfeatures``, set to ours (``matcher.n_features``) so both
+    spend the same keypoint budget; the ratio and the F / H thresholds are ours too (the
+    params file's ``matcher.ratio``, ``estimator.f_threshold_px``, ``h_threshold_px``).
+    """
+
+    name = 'strong'
+    F_METHOD = H_METHOD = cv2.USAC_MAGSAC
+
+    def __init__(self, configs: dict, camera: PinholeCamera, target_rgb: np.ndarray,
+                 codec: Codec) -> None:
+        self.configs = configs
+        self.camera = camera
+        self.codec = codec
+        m, e = configs['matcher'], configs['estimator']
+        self.RATIO = float(m.ratio)
+        self.F_THRESHOLD_PX = float(e.f_threshold_px)
+        self.H_THRESHOLD_PX = float(e.h_threshold_px)
+        self.F_CONFIDENCE = 0.99
+        self.orb = cv2.ORB_create(nfeatures=int(m.n_features))
+        self.bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+        self.min_inliers = e.min_inliers
+        self.min_matches = e.min_matches
+        self.kp_t, self.des_t = self.orb.detectAndCompute(
+            cv2.cvtColor(target_rgb, cv2.COLOR_RGB2GRAY), None)
+        self.n_target = len(self.kp_t)
+        self.pt_t = np.float32([k.pt for k in self.kp_t]).reshape(-1, 2)
+        self.describe = (f'orb nfeatures {m.n_features} (else OpenCV defaults), BF Hamming '
+                         f'knn ratio {self.RATIO}, F USAC_MAGSAC {self.F_THRESHOLD_PX} px conf '
+                         f'{self.F_CONFIDENCE}, H USAC_MAGSAC {self.H_THRESHOLD_PX} px; target '
+                         'features computed once')
+
+    def geometry(self, msg: Any, timer: Timer, stamp: float) -> TwoViewGeometry:
+        t0 = time.perf_counter()
+        grey = cv2.cvtColor(self.codec.image_array(msg), cv2.COLOR_RGB2GRAY)
+        t1 = time.perf_counter()
+        timer.add('image_conversion', t1 - t0)
+        kp, des = self.orb.detectAndCompute(grey, None)
+        t2 = time.perf_counter()
+        timer.add('detect_describe', t2 - t1)
+        good = []
+        if des is not None and self.des_t is not None and len(kp) >= 2:
+            for pair in self.bf.knnMatch(des, self.des_t, k=2):
+                if len(pair) == 2 and pair[0].distance < self.RATIO * pair[1].distance:
+                    good.append(pair[0])
+        cur = np.float32([kp[m.queryIdx].pt for m in good]).reshape(-1, 2)
+        tgt = self.pt_t[[m.trainIdx for m in good]].reshape(-1, 2)
+        score = np.zeros(len(good), np.float32)
+        t3 = time.perf_counter()
+        timer.add('match', t3 - t2)
+        cur, tgt = self.codec.matches(cur, tgt, score)
+        t4 = time.perf_counter()
+        timer.add('message_encoding', t4 - t3)
+        g = self._estimate(cur, tgt, stamp, timer)
+        timer.add('estimate_other', (time.perf_counter() - t4)
+                  - (timer.ms.get('F', 0.0) + timer.ms.get('H', 0.0)) * 1e-3)
+        return g
 
 
 def process_frame(pipe: Any, ctrl: SwitchingController, msg: Any, t: float,
@@ -604,6 +686,52 @@ def accuracy_summary(rows: list[dict], geoms: list[TwoViewGeometry]) -> dict[str
     return acc
 
 
+def fit_plane(geoms: Sequence[TwoViewGeometry], poses: Sequence[Pose2D], alpha_x: float
+              ) -> float:
+    """``d_pi / n_z`` of the plane a pipeline's H estimates fit over the run (NaN when no H
+    is valid). Per frame with a valid H, eq. 9 gives ``k = n_z / d_pi`` by least squares
+    from ``h13 / alpha - sin(phi) = (x cos(phi) + z sin(phi)) k`` and ``h33 - cos(phi) =
+    (z cos(phi) - x sin(phi)) k``; the plane is the median of those (an odd frame does not
+    move it). The estimator may lock on another plane than the scene's dominant wall (a box
+    nearer the camera): the error against the plane it fits is its own accuracy, the error
+    against the wall also counts which plane it chose."""
+    ks = []
+    for g, p in zip(geoms, poses):
+        if not g.h_valid:
+            continue
+        a1 = p.x * math.cos(p.phi) + p.z * math.sin(p.phi)
+        a2 = p.z * math.cos(p.phi) - p.x * math.sin(p.phi)
+        b1 = g.h13 / alpha_x - math.sin(p.phi)
+        b2 = g.h33 - math.cos(p.phi)
+        den = a1 * a1 + a2 * a2
+        if math.isfinite(b1) and math.isfinite(b2) and den > 1e-6:
+            ks.append((a1 * b1 + a2 * b2) / den)
+    k = float(np.median(ks)) if ks else math.nan
+    return 1.0 / k if math.isfinite(k) and k != 0.0 else math.nan
+
+
+ERROR_KEYS = ('e_cx_px', 'e_tx_px', 'h13_px', 'h33')
+
+
+def accuracy_common(frames: dict[str, list[dict]], names: Sequence[str]) -> dict[str, Any]:
+    """Median absolute errors of the pipelines ``names`` over the frames valid for all of
+    them (per output: F-valid for the epipoles, H-valid for h13, h33), the keys of
+    ``accuracy.ours``; the H errors also against each one's fitted plane (``*_fitted``)."""
+    rows = [frames[n] for n in names]
+    out: dict[str, Any] = {n: {} for n in names}
+    for key in ERROR_KEYS + ('h13_px_fit', 'h33_fit'):
+        both = [k for k in range(len(rows[0]))
+                if all(math.isfinite(r[k][key]) for r in rows)]
+        label = (key.replace('_fit', '') + '_fitted') if key.endswith('_fit') else key
+        for n, r in zip(names, rows):
+            vals = [r[k][key] for k in both]
+            out[n][f'{label}_median_abs_error'] = float(np.median(vals)) if vals else math.nan
+    out['common_frames'] = sum(all(r[k]['f_valid'] for r in rows) for k in range(len(rows[0])))
+    out['common_frames_h'] = sum(all(r[k]['h_valid'] for r in rows)
+                                 for k in range(len(rows[0])))
+    return out
+
+
 def run_pipelines(pipes: Sequence[Any], msgs: Sequence[Any], poses: Sequence[Pose2D],
                   configs: dict, camera: PinholeCamera, d_over_nz: Optional[float],
                   repeats: int, log: Log) -> dict[str, dict]:
@@ -630,13 +758,23 @@ def run_pipelines(pipes: Sequence[Any], msgs: Sequence[Any], poses: Sequence[Pos
         frame_ms = np.median(per_frame[p.name], axis=0)
         errs = [frame_errors(g, pose, camera, d_over_nz)
                 for g, pose in zip(geoms[p.name], poses)]
+        d_fit = fit_plane(geoms[p.name], poses, camera.alpha_x)
+        for e, g, pose in zip(errs, geoms[p.name], poses):
+            f = frame_errors(g, pose, camera, d_fit if math.isfinite(d_fit) else None)
+            e['h13_px_fit'], e['h33_fit'] = f['h13_px'], f['h33']
+        acc = accuracy_summary(errs, geoms[p.name])
+        acc['d_over_nz_fitted'] = d_fit
+        for key in ('h13_px_fit', 'h33_fit'):
+            vals = [e[key] for e in errs if math.isfinite(e[key])]
+            acc[key.replace('_fit', '_fitted') + '_median_abs_error'] = (
+                float(np.median(vals)) if vals else math.nan)
         out[p.name] = {
             'describe': p.describe,
             'target_features': int(p.n_target),
             'per_frame_ms': stats(frame_ms),
             'stages_ms': {s: float(np.median(np.median(stages[p.name][s], axis=0)))
                           for s in STAGES},
-            'accuracy': accuracy_summary(errs, geoms[p.name]),
+            'accuracy': acc,
             'frames': [{'pose': list(pose), 'ms': float(ms), 'n_matches': g.n_matches,
                         'f_valid': g.f_valid, 'h_valid': g.h_valid, **e}
                        for pose, ms, g, e in zip(poses, frame_ms, geoms[p.name], errs)],
@@ -940,6 +1078,21 @@ class RosRig:
         self.ex.shutdown()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.ctx)
+
+
+@contextlib.contextmanager
+def ros_lock(path: Optional[str], log: Log) -> Iterator[None]:
+    """An exclusive flock on ``path`` (none when ``path`` is None) while the block runs."""
+    if path is None:
+        yield
+        return
+    with open(path, 'a') as f:
+        log(f'waiting for the lock {path}')
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamera,
@@ -1249,8 +1402,12 @@ def _run(args: argparse.Namespace) -> int:
         msgs = [codec.image_msg(f) for f in frames]
         ours = OursPipeline(configs, camera, target, codec)
         base = BaselinePipeline(configs, camera, target, codec)
-        res = run_pipelines([ours, base], msgs, poses, configs, camera, d_over_nz, repeats,
-                            log)
+        strong = StrongBaselinePipeline(configs, camera, target, codec)
+        res = run_pipelines([ours, base, strong], msgs, poses, configs, camera, d_over_nz,
+                            repeats, log)
+        frames_err = {k: v['frames'] for k, v in res.items()}
+        common_s = accuracy_common(frames_err, ('ours', 'strong'))
+        common_t = accuracy_common(frames_err, ('ours', 'baseline'))
         results = {
             'per_frame_ms': res['ours']['per_frame_ms'],
             'baseline_per_frame_ms': res['baseline']['per_frame_ms'],
@@ -1260,13 +1417,31 @@ def _run(args: argparse.Namespace) -> int:
             'baseline_stages_ms': res['baseline']['stages_ms'],
             'accuracy': {'ours': res['ours']['accuracy'],
                          'baseline': res['baseline']['accuracy'],
+                         'strong': res['strong']['accuracy'],
                          'model': 'core.models epipoles / homography_elements, '
-                                  f'd_pi/n_z = {d_over_nz}'},
+                                  f'd_pi/n_z = {d_over_nz} (the wall); *_fitted: against the '
+                                  'plane each estimate fits best (d_over_nz_fitted)'},
+            'strong_baseline': {
+                'describe': strong.describe,
+                'per_frame_ms': res['strong']['per_frame_ms'],
+                'stages_ms': res['strong']['stages_ms'],
+                'speedup': (res['strong']['per_frame_ms']['median']
+                            / res['ours']['per_frame_ms']['median']),
+                'accuracy_common': {'ours': common_s['ours'], 'strong': common_s['strong']},
+                'common_frames': common_s['common_frames'],
+                'common_frames_h': common_s['common_frames_h'],
+            },
+            'baseline_common': {
+                'accuracy_common': {'ours': common_t['ours'],
+                                    'tutorial': common_t['baseline']},
+                'common_frames': common_t['common_frames'],
+                'common_frames_h': common_t['common_frames_h'],
+            },
         }
         if args.profile:
             log('profiling')
             results['profile'] = {p.name: profile_pipeline(p, msgs, configs, camera)
-                                  for p in (ours, base)}
+                                  for p in (ours, base, strong)}
         loop_file = str(args.loop_params or (config_path(SIM_LOOP_PARAMS) if loop == 'sim'
                                              else params_file))
         loop_cfg = configs_from_flat(load_params_file(loop_file))
@@ -1303,26 +1478,53 @@ def _run(args: argparse.Namespace) -> int:
         else:
             log(f'ROS nodes on cores {sorted(ros_cpus)}, {ros_dur:g} s per rate')
             try:
-                results['ros'] = ros_figures(args, params_file, camera, target, frames,
-                                             ros_cpus, (ros_dur,), log)
+                with ros_lock(args.ros_lock, log):
+                    results['ros'] = ros_figures(args, params_file, camera, target, frames,
+                                                 ros_cpus, (ros_dur,), log)
             except (RuntimeError, OSError) as exc:  # keep the figures measured so far
                 log(f'ROS measurements failed: {exc}')
                 results['ros'] = {'skipped': f'failed: {exc}'}
+    if 'rates' in results.get('ros', {}):
+        results['latency_ratio'] = latency_ratio(results['ros'], results['per_frame_ms'])
     results['meta'] = {
         'quick': quick, 'frames': n_frames, 'repeats': repeats, 'scene': args.scene,
         'seed': args.seed, 'image': f'{camera.width}x{camera.height}', 'timing_cpu': cpu,
         'opencv': cv2.__version__, 'opencv_threads': cv2.getNumThreads(),
         'codec': codec.kind, 'params': params_file, 'ours': ours.describe,
-        'baseline': base.describe, 'targets': TARGETS,
+        'baseline': base.describe, 'strong': strong.describe, 'targets': TARGETS,
         'load_avg_1min': os.getloadavg()[0], 'cpus_online': os.cpu_count(),
         'approach': 'lane change from (1, -3, 0 deg) to the target (see --help)',
     }
-    results['frames'] = {'ours': res['ours']['frames'], 'baseline': res['baseline']['frames']}
+    results['frames'] = {k: res[k]['frames'] for k in ('ours', 'baseline', 'strong')}
     print_table(results)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(_finite_or_none(results), indent=1))
     return 0
+
+
+def latency_ratio(ros: dict, compute: dict[str, float]) -> dict[str, Any]:
+    """The ROS latency beside the in-process compute of the same run, per rate.
+
+    ``compute_ms``: ours end to end in this process, one core (image message to twist, the
+    codecs included); ``dds_overhead_ms`` = latency - compute (median from medians, p99 from
+    p99s: an estimate, the two tails need not fall on the same frames); the machine's stalls
+    (a bare loop, before the nodes started) beside them: a p99 near ``longest_ms`` is the
+    machine's, not the pipeline's."""
+    st = ros.get('machine_stalls', {})
+    out: dict[str, Any] = {'compute_ms': dict(compute), 'rates': [],
+                           'machine_stalls': {k: st.get(k) for k in ('stalls_per_s',
+                                                                     'longest_ms')}}
+    for rr in ros['rates']:
+        lat = rr['latency_ms']
+        out['rates'].append({
+            'rate_hz': rr['rate_hz'], 'latency_ms': dict(lat),
+            'dds_overhead_ms': {q: lat[q] - compute[q] for q in ('median', 'p99')},
+            'latency_over_compute': {q: lat[q] / compute[q] if compute[q] > 0 else math.nan
+                                     for q in ('median', 'p99')},
+            'hop_latency_ms': rr.get('hop_latency_ms'),
+        })
+    return out
 
 
 def _check(ok: Optional[bool]) -> str:
@@ -1349,6 +1551,30 @@ def print_table(r: dict) -> None:
                      if math.isfinite(acc_o[k]) and math.isfinite(acc_b[k]) else ''))
     for k in ('f_valid_fraction', 'h_valid_fraction'):
         rows.append((k, f'{acc_o[k]:.2f}', f'{acc_b[k]:.2f}', '', ''))
+    sb = r.get('strong_baseline')
+    if sb:
+        rows.append(('strong baseline ms/frame (median, p99)',
+                     f"{ours['median']:.1f}", f"{sb['per_frame_ms']['median']:.1f} "
+                     f"/ {sb['per_frame_ms']['p99']:.0f}", '', ''))
+        rows.append(('speedup vs strong baseline', f"{sb['speedup']:.2f}x", '',
+                     f">= {T['speedup_vs_strong']:g}x",
+                     _check(sb['speedup'] >= T['speedup_vs_strong'])))
+        ac = sb['accuracy_common']
+        for key in ('e_cx_px', 'e_tx_px', 'h13_px', 'h33', 'h13_px_fitted', 'h33_fitted'):
+            k = f'{key}_median_abs_error'
+            a_o, a_s = ac['ours'][k], ac['strong'][k]
+            ok = a_o <= a_s if math.isfinite(a_o) and math.isfinite(a_s) else None
+            rows.append((f'|{key}| common, vs strong', f'{a_o:.3g}', f'{a_s:.3g}',
+                         '<= strong' if key.startswith('e_') else '', _check(ok)
+                         if key.startswith('e_') else ''))
+        rows.append(('common frames (F / H), vs strong', f"{sb['common_frames']}",
+                     f"{sb['common_frames_h']}", '', ''))
+    bc = r.get('baseline_common')
+    if bc:
+        for key in ('e_cx_px', 'e_tx_px', 'h13_px', 'h33'):
+            k = f'{key}_median_abs_error'
+            rows.append((f'|{key}| common, vs tutorial', f"{bc['accuracy_common']['ours'][k]:.3g}",
+                         f"{bc['accuracy_common']['tutorial'][k]:.3g}", '', ''))
     fe = r['final_error_m']
     if math.isfinite(fe['ours']):
         rows.append((f"final error m ({r['closed_loop']['kind']} loop)", f"{fe['ours']:.3f}",
@@ -1356,9 +1582,12 @@ def print_table(r: dict) -> None:
     print(f"{'figure':<38}{'ours':>12}{'baseline':>12}{'target':>14}{'':>6}")
     for name, a, b, t, c in rows:
         print(f'{name:<38}{a:>12}{b:>12}{t:>14}{c:>6}')
-    print(f"{'stage (median ms)':<38}{'ours':>12}{'baseline':>12}")
+    strong = (r.get('strong_baseline') or {}).get('stages_ms')
+    print(f"{'stage (median ms)':<38}{'ours':>12}{'baseline':>12}"
+          + (f"{'strong':>12}" if strong else ''))
     for s in STAGES:
-        print(f"  {s:<36}{r['stages_ms'][s]:12.2f}{r['baseline_stages_ms'][s]:12.2f}")
+        print(f"  {s:<36}{r['stages_ms'][s]:12.2f}{r['baseline_stages_ms'][s]:12.2f}"
+              + (f'{strong[s]:12.2f}' if strong else ''))
     sim = r.get('sim')
     if sim:
         print(f"sim fps 640x480 {sim['fps_640x480']:.1f}, 320x240 {sim['fps_320x240']:.1f}; "
@@ -1382,6 +1611,15 @@ def print_table(r: dict) -> None:
             print('  hops (median / p99 ms, as this process sees them): ' + ', '.join(
                 f'{k} {v:.1f} / {rr["hop_latency_p99_ms"][k]:.1f}'
                 for k, v in rr['hop_latency_ms'].items()))
+        lr = r.get('latency_ratio')
+        if lr:
+            for x in lr['rates']:
+                print(f"  {x['rate_hz']:g} Hz: latency / in-process compute = "
+                      f"{x['latency_over_compute']['median']:.2f} (median), "
+                      f"{x['latency_over_compute']['p99']:.2f} (p99); DDS overhead "
+                      f"{x['dds_overhead_ms']['median']:.1f} / {x['dds_overhead_ms']['p99']:.1f}"
+                      f" ms (median / p99) over a compute of {lr['compute_ms']['median']:.1f} / "
+                      f"{lr['compute_ms']['p99']:.1f} ms")
         print('peak RSS MB: ' + ', '.join(f'{k} {v:.0f}' for k, v in ros['peak_rss_mb'].items()))
         st = ros.get('machine_stalls')
         if st:
