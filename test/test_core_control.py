@@ -306,13 +306,21 @@ def test_principal_point_error_still_converges():
     assert s['final_error']['phi_deg'] <= 0.5
 
 
-@pytest.mark.parametrize('rho', [0.1, 50.0])
-def test_rho_changes_the_pace(rho):
+def test_rho_changes_the_pace():
     """rho (the constant replacing the distance) from 0.1 m to 50 m for a 10 m start: the
-    servo still converges by its own image-based verdict, to within 10 cm."""
-    s = _run((-2, -10, -20), scene='mixed', duration=200.0,
-             controller=ControllerConfig(rho=rho))
-    assert s['converged'] and s['final_error']['position_m'] <= 0.01
+    servo still converges by its own image-based verdict, to within 1 cm, but at another
+    pace: v scales with rho in the epipolar law (Table 1), so with rho = 0.1 m the robot
+    covers a small part of the path the 50 m run covers in the first 20 s (measured 0.10 m
+    against 2.1 m)."""
+    early = {}
+    for rho in (0.1, 50.0):
+        r = run_synthetic(SynthConfig(start=P(-2, -10, -20), scene='mixed', duration=200.0,
+                                      controller=ControllerConfig(rho=rho)))
+        s = r.summary
+        assert s['converged'] and s['final_error']['position_m'] <= 0.01, (rho, s)
+        xz = np.array([(row['x'], row['z']) for row in r.rows if row['t'] <= 20.0])
+        early[rho] = float(np.sum(np.hypot(*np.diff(xz, axis=0).T)))
+    assert early[0.1] < 0.25 * early[50.0], early
 
 
 def test_same_seed_same_run():

@@ -30,6 +30,13 @@ from ..core.outcome import EXIT_NOT_CONVERGED, EXIT_OK, EXIT_RUNTIME
 ROOT = Path(__file__).resolve().parents[2]
 TESTS = ('test/test_core_models.py', 'test/test_core_estimation.py',
          'test/test_core_control.py')
+# the long synthetic loops (noise, focal and principal-point errors, other scenes) and the
+# 300-example fuzz test are left out, so a pass takes minutes; the noise-free loops from the
+# four paper starts, the posture-law and the property tests stay (``--keyword ''``: all)
+KEYWORD = ('not with_pixel_noise and not other_scenes and not focal and not principal_point'
+           ' and not rho_changes and not paper_homography_law and not fixed_schedule'
+           ' and not general_scene and not planar_scene_is and not same_seed'
+           ' and not never_raises')
 
 
 @dataclass(frozen=True)
@@ -94,11 +101,11 @@ def apply(m: Mutant, tree: Path) -> None:
     f.write_text(text.replace(m.old, m.new))
 
 
-def run_tests(tree: Path, tests: Sequence[str], timeout_s: float) -> dict:
+def run_tests(tree: Path, tests: Sequence[str], keyword: str, timeout_s: float) -> dict:
     """pytest -x on the copy; the first failing test (None when all passed)."""
     env = dict(os.environ, PYTHONPATH=str(tree), PYTHONDONTWRITEBYTECODE='1')
     cmd = [sys.executable, '-m', 'pytest', '-x', '-q', '-rfE', '-p', 'no:cacheprovider',
-           '-o', 'addopts=', *tests]
+           '-o', 'addopts=', *tests] + (['-k', keyword] if keyword else [])
     t0 = time.monotonic()
     try:
         proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True,
@@ -116,13 +123,13 @@ def run_tests(tree: Path, tests: Sequence[str], timeout_s: float) -> dict:
             'tail': '' if proc.returncode in (0, 1) else proc.stdout[-2000:]}
 
 
-def one(m: Optional[Mutant], tests: Sequence[str], timeout_s: float) -> dict:
+def one(m: Optional[Mutant], tests: Sequence[str], keyword: str, timeout_s: float) -> dict:
     with tempfile.TemporaryDirectory(prefix='mutant_') as tmp:
         tree = Path(tmp)
         copy_tree(tree)
         if m is not None:
             apply(m, tree)
-        return run_tests(tree, tests, timeout_s)
+        return run_tests(tree, tests, keyword, timeout_s)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -132,7 +139,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument('--only', nargs='+', metavar='NAME', choices=[m.name for m in MUTANTS],
                     help='these mutants only')
     ap.add_argument('--tests', nargs='+', default=list(TESTS), help='test files to run')
-    ap.add_argument('--timeout', type=float, default=600.0, help='seconds per mutant')
+    ap.add_argument('--keyword', default=KEYWORD, help="pytest -k expression ('' for all)")
+    ap.add_argument('--timeout', type=float, default=1800.0, help='seconds per mutant')
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--list', action='store_true', help='list the mutants and exit')
     args = ap.parse_args(argv)
@@ -141,7 +149,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         for m in mutants:
             print(f'{m.name:<26}{m.path:<22}{m.bug}')
         return EXIT_OK
-    base = one(None, args.tests, args.timeout)
+    base = one(None, args.tests, args.keyword, args.timeout)
     print(f"unmutated: {'pass' if base['passed'] else 'FAIL'} ({base['seconds']:.0f} s)",
           flush=True)
     if not base['passed']:
@@ -151,7 +159,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rows = []
     for m in mutants:
         try:
-            r = one(m, args.tests, args.timeout)
+            r = one(m, args.tests, args.keyword, args.timeout)
         except RuntimeError as exc:
             print(str(exc), file=sys.stderr)
             return EXIT_RUNTIME
@@ -164,7 +172,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f'{len(rows) - len(survivors)} of {len(rows)} mutants killed'
           + (f'; survived: {", ".join(survivors)}' if survivors else ''))
     if args.json:
-        Path(args.json).write_text(json.dumps({'tests': list(args.tests), 'unmutated': base,
+        Path(args.json).write_text(json.dumps({'tests': list(args.tests),
+                                               'keyword': args.keyword, 'unmutated': base,
                                                'mutants': rows}, indent=1))
     return EXIT_NOT_CONVERGED if survivors else EXIT_OK
 
