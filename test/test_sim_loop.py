@@ -65,7 +65,7 @@ def test_closed_loop_from_paper_start(tmp_path):
     assert len(rows) >= n_expected, (len(rows), s['duration_s'])
     v = np.array([r['v'] for r in rows])
     w = np.array([r['w'] for r in rows])
-    dt = np.diff([r['stamp'] for r in rows])
+    dt = np.diff([r['t'] for r in rows])  # servo time: the frames' stamps from the start
     limits = VelocityLimits()
     assert np.abs(v).max() <= limits.v_max + 1e-9 and np.abs(w).max() <= limits.w_max + 1e-9
     # the acceleration limits over the frames' own stamp intervals (a frame lost or a dt
