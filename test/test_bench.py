@@ -148,6 +148,11 @@ def test_latency_ratio_subtracts_the_compute_of_the_same_run():
     assert r['dds_overhead_ms'] == {'median': 11.0, 'p99': 60.0}
     assert r['latency_over_compute'] == {'median': 2.0, 'p99': 4.0}
     assert lr['machine_stalls'] == {'stalls_per_s': 2.0, 'longest_ms': 60.0}
+    # a rate timed with its own compute (the same minute's load) uses that one
+    ros['rates'][0]['compute_ms'] = {'median': 20.0, 'p99': 40.0}
+    r = bench.latency_ratio(ros, {'median': 11.0, 'p99': 20.0})['rates'][0]
+    assert r['dds_overhead_ms'] == {'median': 2.0, 'p99': 40.0}
+    assert r['latency_over_compute'] == {'median': 1.1, 'p99': 2.0}
 
 
 def test_ros_rate_counts_the_frames_without_a_geometry():
@@ -211,6 +216,11 @@ def test_ros_figures(result):
     st = ros['machine_stalls']
     assert set(st['cores']) == {str(c) for c in ros['cpus']}
     assert st['longest_ms'] >= 0.0 and st['stalls_per_s'] >= 0.0
+    lr = result['latency_ratio']
+    for r, x in zip(ros['rates'], lr['rates']):
+        assert positive(r['compute_ms']['median']) and x['compute_ms'] == r['compute_ms']
+        assert x['dds_overhead_ms']['median'] == pytest.approx(
+            r['latency_ms']['median'] - r['compute_ms']['median'])
 
 
 def test_stall_probe_counts_the_gaps_of_its_clock():

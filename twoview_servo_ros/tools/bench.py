@@ -1095,10 +1095,24 @@ def ros_lock(path: Optional[str], log: Log) -> Iterator[None]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+def compute_pass(pipe: Any, msgs: Sequence[Any], configs: dict, camera: PinholeCamera
+                 ) -> dict[str, float]:
+    """One pass of ``pipe`` over ``msgs`` in this process: median and p99 ms a frame."""
+    pipe.reset()
+    ctrl = make_controller(configs, camera)
+    return stats([process_frame(pipe, ctrl, m, k / CAMERA_HZ, Timer())[1]
+                  for k, m in enumerate(msgs)])
+
+
 def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamera,
                 target_rgb: np.ndarray, frames_rgb: Sequence[np.ndarray], cpus: set[int],
-                durations: tuple[float, float], log: Log) -> dict[str, Any]:
-    """Images at each rate through the three node processes; latency, drops, backlog, RSS."""
+                durations: tuple[float, float], log: Log,
+                compute: Optional[Callable[[], dict[str, float]]] = None) -> dict[str, Any]:
+    """Images at each rate through the three node processes; latency, drops, backlog, RSS.
+
+    ``compute``, when given, is timed right after each rate, the nodes alive and idle: the
+    in-process time of the same pipeline under the machine's load of that moment
+    (``compute_ms`` of each rate)."""
     from .sim_run import stop_children
 
     domain, env = ros_env(args)
@@ -1114,6 +1128,8 @@ def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamer
         rig.wait_ready(procs, target_rgb, 60.0 if not args.quick else 45.0)
         for rate, dur in zip(args.rates, durations * len(args.rates)):
             rr = _ros_rate(rig.ex, rig.rec, rig.publish, float(rate), dur)
+            if compute is not None:
+                rr['compute_ms'] = compute()
             out['rates'].append(rr)
             log(f'ROS {rate:g} Hz: latency median {rr["latency_ms"]["median"]:.1f} ms, '
                 f'dropped {rr["dropped_frames"]}/{rr["published"]}')
@@ -1479,8 +1495,9 @@ def _run(args: argparse.Namespace) -> int:
             log(f'ROS nodes on cores {sorted(ros_cpus)}, {ros_dur:g} s per rate')
             try:
                 with ros_lock(args.ros_lock, log):
-                    results['ros'] = ros_figures(args, params_file, camera, target, frames,
-                                                 ros_cpus, (ros_dur,), log)
+                    results['ros'] = ros_figures(
+                        args, params_file, camera, target, frames, ros_cpus, (ros_dur,), log,
+                        lambda: compute_pass(ours, msgs, configs, camera))
             except (RuntimeError, OSError) as exc:  # keep the figures measured so far
                 log(f'ROS measurements failed: {exc}')
                 results['ros'] = {'skipped': f'failed: {exc}'}
@@ -1507,7 +1524,9 @@ def latency_ratio(ros: dict, compute: dict[str, float]) -> dict[str, Any]:
     """The ROS latency beside the in-process compute of the same run, per rate.
 
     ``compute_ms``: ours end to end in this process, one core (image message to twist, the
-    codecs included); ``dds_overhead_ms`` = latency - compute (median from medians, p99 from
+    codecs included), timed right after that rate (the rate's own ``compute_ms``, so both
+    see the machine's load of the same minute; else ``compute``, the vision figures of 2.);
+    ``dds_overhead_ms`` = latency - compute (median from medians, p99 from
     p99s: an estimate, the two tails need not fall on the same frames); the machine's stalls
     (a bare loop, before the nodes started) beside them: a p99 near ``longest_ms`` is the
     machine's, not the pipeline's."""
@@ -1517,10 +1536,11 @@ def latency_ratio(ros: dict, compute: dict[str, float]) -> dict[str, Any]:
                                                                      'longest_ms')}}
     for rr in ros['rates']:
         lat = rr['latency_ms']
+        comp = rr.get('compute_ms', compute)
         out['rates'].append({
-            'rate_hz': rr['rate_hz'], 'latency_ms': dict(lat),
-            'dds_overhead_ms': {q: lat[q] - compute[q] for q in ('median', 'p99')},
-            'latency_over_compute': {q: lat[q] / compute[q] if compute[q] > 0 else math.nan
+            'rate_hz': rr['rate_hz'], 'latency_ms': dict(lat), 'compute_ms': dict(comp),
+            'dds_overhead_ms': {q: lat[q] - comp[q] for q in ('median', 'p99')},
+            'latency_over_compute': {q: lat[q] / comp[q] if comp[q] > 0 else math.nan
                                      for q in ('median', 'p99')},
             'hop_latency_ms': rr.get('hop_latency_ms'),
         })
@@ -1618,8 +1638,8 @@ def print_table(r: dict) -> None:
                       f"{x['latency_over_compute']['median']:.2f} (median), "
                       f"{x['latency_over_compute']['p99']:.2f} (p99); DDS overhead "
                       f"{x['dds_overhead_ms']['median']:.1f} / {x['dds_overhead_ms']['p99']:.1f}"
-                      f" ms (median / p99) over a compute of {lr['compute_ms']['median']:.1f} / "
-                      f"{lr['compute_ms']['p99']:.1f} ms")
+                      f" ms (median / p99) over a compute of {x['compute_ms']['median']:.1f} / "
+                      f"{x['compute_ms']['p99']:.1f} ms")
         print('peak RSS MB: ' + ', '.join(f'{k} {v:.0f}' for k, v in ros['peak_rss_mb'].items()))
         st = ros.get('machine_stalls')
         if st:
