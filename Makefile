@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv demo test synth paper sweep bench load clean colcon
+.PHONY: venv demo test synth paper sweep bench load mutate clean colcon
 
 venv: $(STAMP)
 
@@ -16,13 +16,13 @@ $(STAMP): setup.py setup.cfg package.xml
 	$(PY) -m pip install -e '.[test,ros]'
 	touch $(STAMP)
 
-# exit code 3 = the run finished but did not converge (the summary says how far it ended)
+# fails with the run's exit code: 3 = finished but did not converge (see $(OUT)/demo.json)
 demo: $(STAMP)
 	mkdir -p $(OUT)
 	$(VENV)/bin/twoview-servo sim --params config/sim_demo.yaml --json $(OUT)/demo.json \
 	    --plot $(OUT)/demo.png; \
-	rc=$$?; if [ $$rc -eq 3 ]; then echo "demo: not converged, see $(OUT)/demo.json"; \
-	elif [ $$rc -ne 0 ]; then exit $$rc; fi
+	rc=$$?; if [ $$rc -eq 3 ]; then echo "demo: not converged, see $(OUT)/demo.json" >&2; fi; \
+	exit $$rc
 
 synth: $(STAMP)
 	mkdir -p $(OUT)
@@ -42,6 +42,12 @@ bench: $(STAMP)
 load: $(STAMP)
 	mkdir -p $(OUT)
 	$(VENV)/bin/twoview-servo bench --load --json $(OUT)/load.json
+
+# seeded bugs in the core, one at a time: each must fail the fast core tests (a table of the
+# mutants and the test that caught each; exit code 3 when one survived)
+mutate: $(STAMP)
+	mkdir -p $(OUT)
+	$(PY) -m twoview_servo_ros.tools.mutate --json $(OUT)/mutate.json
 
 test: $(STAMP)
 	$(PY) -m pytest -q test
