@@ -16,12 +16,15 @@ $(STAMP): setup.py setup.cfg package.xml
 	$(PY) -m pip install -e '.[test,ros]'
 	touch $(STAMP)
 
-# exit code 3 = the run finished but did not converge (the summary says how far it ended)
+# exit code 3 = the run finished but did not converge (the summary says how far it ended);
+# 130 = stopped with Ctrl-C (the run so far is in the summary, end_reason interrupted)
 demo: $(STAMP)
 	mkdir -p $(OUT)
 	$(VENV)/bin/twoview-servo sim --params config/sim_demo.yaml --json $(OUT)/demo.json \
 	    --plot $(OUT)/demo.png; \
 	rc=$$?; if [ $$rc -eq 3 ]; then echo "demo: not converged, see $(OUT)/demo.json"; \
+	elif [ $$rc -eq 130 ]; then echo "demo: interrupted, the run so far is in $(OUT)/demo.json"; \
+	    exit 130; \
 	elif [ $$rc -ne 0 ]; then exit $$rc; fi
 
 synth: $(STAMP)

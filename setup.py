@@ -36,6 +36,7 @@ setup(
         'matplotlib',
         'pybullet>=3.2',
         'rosbags>=0.10',
+        'tqdm>=4.60',
     ],
     extras_require={
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],

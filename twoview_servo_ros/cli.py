@@ -5,6 +5,7 @@ import argparse
 import dataclasses
 import importlib
 import json
+import logging
 import math
 import os
 import sys
@@ -14,10 +15,14 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from . import one_blas_thread
+from . import one_blas_thread, report, stopping
 from .core.frames import Pose2D
+from .core.giveup import DEFAULT_GIVE_UP_S, end_reason
 from .core.metrics import success
+from .core.outcome import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED
 from .core.params import configs_from_flat, default_params_path, load_params_file
+
+log = logging.getLogger('twoview_servo_ros.cli')  # also when run as __main__
 
 PAPER_STARTS = ((-2.0, -10.0, -20.0), (-8.0, -20.0, -10.0), (5.0, -15.0, 5.0))
 REAL_START = (1.0, -3.0, 0.0)
@@ -28,16 +33,6 @@ def load_configs(path: Optional[str]) -> dict:
     p = path or default_params_path()
     flat = load_params_file(p) if p else {}
     return configs_from_flat(flat)
-
-
-def progress(i: int, n: int, label: str = '') -> None:
-    """A one-line progress bar on stderr."""
-    width = 30
-    k = int(width * i / max(n, 1))
-    sys.stderr.write(f'\r[{"#" * k}{"." * (width - k)}] {i}/{n} {label:<30}')
-    if i >= n:
-        sys.stderr.write('\n')
-    sys.stderr.flush()
 
 
 def synth_config(args, configs: dict, **over):
@@ -66,6 +61,7 @@ def cmd_synth(args) -> int:
     configs = load_configs(args.params)
     result = run_synthetic(synth_config(args, configs))
     s = result.summary
+    s['end_reason'] = end_reason(result.rows, s['converged'], args.give_up_s)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(s, indent=2))
@@ -76,14 +72,16 @@ def cmd_synth(args) -> int:
     print(f"final error: {e['position_m'] * 100:.2f} cm (x {e['x_m'] * 100:.2f}, "
           f"z {e['z_m'] * 100:.2f}), phi {e['phi_deg']:.3f} deg; converged={s['converged']}; "
           f"switches at {[round(x, 1) for x in s['switch_times_s']]}; "
-          f"duration {s['duration_s']:.1f} s")
+          f"duration {s['duration_s']:.1f} s; end {s['end_reason']}")
     return 0
 
 
-def _run_one(job):
+def _run_one(job, give_up_s: float = DEFAULT_GIVE_UP_S) -> dict:
+    """One synthetic run's summary with its ``end_reason`` (a sweep worker)."""
     from .core.synthetic import run_synthetic
-    cfg = job
-    return run_synthetic(cfg)
+    r = run_synthetic(job)
+    r.summary['end_reason'] = end_reason(r.rows, r.summary['converged'], give_up_s)
+    return r.summary
 
 
 def cmd_paper(args) -> int:
@@ -128,10 +126,11 @@ def cmd_paper(args) -> int:
             start=pose(PAPER_STARTS[0]), scene='planar', policy=hom,
             principal_offset_px=o, **base)))
     results = []
-    for i, (fig, label, cfg) in enumerate(jobs):
-        progress(i, len(jobs), f'{fig} {label}')
-        results.append((fig, label, run_synthetic(cfg)))
-    progress(len(jobs), len(jobs), 'done')
+    with report.bar(len(jobs), 'paper', quiet=args.quiet) as pb:
+        for fig, label, cfg in jobs:
+            pb.set_postfix_str(f'{fig} {label}')
+            results.append((fig, label, run_synthetic(cfg)))
+            pb.update()
 
     def group(name):
         return [(lab, r.rows) for f, lab, r in results if f == name]
@@ -174,36 +173,72 @@ def cmd_sweep(args) -> int:
                                 controller=cfgs['controller'], policy=cfgs['policy'],
                                 estimator=cfgs['estimator']))
     t0 = time.time()
-    results = []
+    results: list[dict] = []
     workers = max(1, min(args.workers, os.cpu_count() or 1))
-    if workers > 1:
-        import multiprocessing as mp
-        one_blas_thread()  # the spawned workers inherit it before they import numpy
-        with mp.get_context('spawn').Pool(workers) as pool:
-            for i, r in enumerate(pool.imap(_run_one, jobs)):
-                results.append(r.summary)
-                progress(i + 1, len(jobs))
-    else:
-        for i, job in enumerate(jobs):
-            results.append(_run_one(job).summary)
-            progress(i + 1, len(jobs))
-    ok = [success(s) for s in results]
+    pb = report.bar(len(jobs), 'sweep', quiet=args.quiet)
+    n_ok = 0
+
+    def done(summary: dict) -> None:
+        nonlocal n_ok
+        results.append(summary)
+        n_ok += success(summary)
+        pb.update()
+        pb.set_postfix(success=f'{n_ok}/{len(results)}')
+
+    interrupted = False
+    try:
+        if workers > 1:
+            import functools
+            import multiprocessing as mp
+            one_blas_thread()  # the spawned workers inherit it before they import numpy
+            run = functools.partial(_run_one, give_up_s=args.give_up_s)
+            with mp.get_context('spawn').Pool(workers, stopping.ignore_in_worker) as pool:
+                for summary in pool.imap(run, jobs):
+                    done(summary)
+        else:
+            for job in jobs:
+                done(_run_one(job, args.give_up_s))
+    except KeyboardInterrupt:  # the pool is terminated by its `with`; keep the runs done
+        interrupted = True
+    finally:
+        pb.close()
+    rep = sweep_report(results, args, time.time() - t0, len(jobs))
+    if interrupted:
+        rep['end_reason'] = 'interrupted'
+        log.warning(f'interrupted after {len(results)} of {len(jobs)} runs')
+    print(json.dumps(rep, indent=2))
+    if args.json:
+        out = {'report': rep, 'runs': results}
+        if interrupted:
+            out['end_reason'] = 'interrupted'
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    return EXIT_INTERRUPTED if interrupted else 0
+
+
+def sweep_report(results: list[dict], args: argparse.Namespace, wall_s: float,
+                 n_planned: int) -> dict:
+    """Success rate and error percentiles over the runs done (all of them, or so far)."""
+    def pct(values: np.ndarray) -> dict:
+        if not len(values):
+            return {q: None for q in ('p50', 'p90', 'p99', 'max')}
+        return {q: float(np.percentile(values, p)) for q, p in
+                (('p50', 50), ('p90', 90), ('p99', 99), ('max', 100))}
     pos = np.array([s['final_error']['position_m'] for s in results])
     ph = np.array([s['final_error']['phi_deg'] for s in results])
-    report = {
-        'n': len(results), 'scene': args.scene, 'noise_px': args.noise_px,
-        'success_rate': float(np.mean(ok)),
-        'position_m': {q: float(np.percentile(pos, p)) for q, p in
-                       (('p50', 50), ('p90', 90), ('p99', 99), ('max', 100))},
-        'phi_deg': {q: float(np.percentile(ph, p)) for q, p in
-                    (('p50', 50), ('p90', 90), ('p99', 99), ('max', 100))},
-        'converged_rate': float(np.mean([s['converged'] for s in results])),
-        'wall_s': time.time() - t0,
+    reasons: dict[str, int] = {}
+    for s in results:
+        reasons[s['end_reason']] = reasons.get(s['end_reason'], 0) + 1
+    return {
+        'n': len(results), 'n_planned': n_planned, 'scene': args.scene,
+        'noise_px': args.noise_px,
+        'success_rate': float(np.mean([success(s) for s in results])) if results else None,
+        'position_m': pct(pos), 'phi_deg': pct(ph),
+        'converged_rate': (float(np.mean([s['converged'] for s in results]))
+                           if results else None),
+        'end_reasons': reasons,
+        'wall_s': wall_s,
     }
-    print(json.dumps(report, indent=2))
-    if args.json:
-        Path(args.json).write_text(json.dumps({'report': report, 'runs': results}, indent=1))
-    return 0
 
 
 def add_synth_args(p: argparse.ArgumentParser) -> None:
@@ -221,6 +256,26 @@ def add_synth_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--json')
     p.add_argument('--plot')
     p.add_argument('--params', help='ROS 2 params YAML (default: the package config)')
+    add_give_up_arg(p)
+
+
+def add_give_up_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--give-up-s', type=float, default=DEFAULT_GIVE_UP_S,
+                   help='servo seconds (simulated) without a valid model after which a run '
+                   'ends as no_model (none yet) or target_lost (default %(default)g)')
+
+
+def add_report_args(p: argparse.ArgumentParser) -> None:
+    """``-v`` / ``-q`` on a subcommand (kept if the subcommand declares them itself)."""
+    have = p._option_string_actions
+    if '--verbose' not in have and '-v' not in have:
+        p.add_argument('-v', '--verbose', action='count', default=0,
+                       help='debug messages too')
+    if '--quiet' not in have:
+        p.add_argument('-q', '--quiet', action='store_true',
+                       help='warnings and errors only, no progress bar')
+    if p.epilog is None:
+        p.epilog = EXIT_CODES_HELP + '; Ctrl-C once stops cleanly, twice at once'
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -242,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--workers', type=int, default=2)
     p.add_argument('--json')
     p.add_argument('--params')
+    add_give_up_arg(p)
     p.set_defaults(func=cmd_sweep)
     # subcommands that need ROS or the simulator live in tools/ and are optional here
     for mod in ('sim_run', 'bench', 'replay'):
@@ -251,16 +307,41 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         if hasattr(m, 'add_parser'):
             m.add_parser(sub)
+    for p in sub.choices.values():
+        add_report_args(p)
     return ap
+
+
+def write_interrupted(path: str, args: argparse.Namespace) -> None:
+    """The JSON of a command stopped before it wrote its own: what ran, and why it ended."""
+    out: dict = {'end_reason': 'interrupted', 'command': getattr(args, 'cmd', None)}
+    out.update(stopping.partial())
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(out, indent=1, default=str))
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    report.setup_logging(getattr(args, 'verbose', 0), getattr(args, 'quiet', False))
+    stopping.reset()
+    stopping.install()
     try:
-        return int(args.func(args) or 0)
+        rc = int(args.func(args) or 0)
+        if rc == EXIT_INTERRUPTED:
+            stopping.exit_message()
+        return rc
     except ValueError as exc:
         print(f'twoview-servo: error: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        written = getattr(args, 'json', None)
+        if written:  # the commands that keep a partial run write it themselves
+            try:
+                write_interrupted(written, args)
+            except OSError as exc:
+                log.error(f'could not write {written}: {exc}')
+        stopping.exit_message()
+        return EXIT_INTERRUPTED
 
 
 if __name__ == '__main__':

@@ -63,6 +63,7 @@ import argparse
 import cProfile
 import dataclasses
 import json
+import logging
 import math
 import os
 import pstats
@@ -75,7 +76,7 @@ from typing import Any, Callable, Optional, Sequence
 import cv2
 import numpy as np
 
-from .. import layouts
+from .. import layouts, report, stopping
 from ..core import estimation, models
 from ..core.camera import PinholeCamera
 from ..core.estimation import EstimatorConfig, TwoViewEstimator
@@ -166,7 +167,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--load-warmup', type=float, default=10.0,
                    help='seconds before the memory baseline of the load benchmark (default '
                    '10, at most a quarter of the run)')
-    p.add_argument('--quiet', action='store_true', help='no progress lines on stderr')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -195,14 +195,16 @@ def _finite_or_none(x: Any) -> Any:
 
 
 class Log:
+    """The bench's progress lines, through ``logging`` (``-q`` turns them off)."""
+
     def __init__(self, quiet: bool) -> None:
         self.quiet = quiet
         self.t0 = time.monotonic()
+        self.logger = logging.getLogger('twoview_servo_ros.bench')
 
     def __call__(self, msg: str) -> None:
         if not self.quiet:
-            sys.stderr.write(f'[bench {time.monotonic() - self.t0:6.1f} s] {msg}\n')
-            sys.stderr.flush()
+            self.logger.info(f'{time.monotonic() - self.t0:6.1f} s: {msg}')
 
 
 def pin(cpus: set[int]) -> None:
@@ -609,20 +611,24 @@ def run_pipelines(pipes: Sequence[Any], msgs: Sequence[Any], poses: Sequence[Pos
     per_frame = {p.name: np.full((repeats, len(msgs)), np.nan) for p in pipes}
     stages = {p.name: {s: np.full((repeats, len(msgs)), np.nan) for s in STAGES} for p in pipes}
     geoms: dict[str, list] = {p.name: [] for p in pipes}
-    for r in range(repeats):
-        for p in pipes:
-            p.reset()
-            ctrl = make_controller(configs, camera)
-            for k, msg in enumerate(msgs):
-                timer = Timer()
-                g, ms = process_frame(p, ctrl, msg, k / CAMERA_HZ, timer)
-                per_frame[p.name][r, k] = ms
-                for s in STAGES:
-                    stages[p.name][s][r, k] = timer.ms.get(s, 0.0)
-                if r == 0:
-                    geoms[p.name].append(g)
-            log(f'{p.name} pass {r + 1}/{repeats}: median '
-                f'{np.median(per_frame[p.name][r]):.1f} ms/frame')
+    with report.bar(repeats * len(pipes) * len(msgs), 'bench', unit='frame',
+                    quiet=log.quiet) as pb:
+        for r in range(repeats):
+            for p in pipes:
+                p.reset()
+                ctrl = make_controller(configs, camera)
+                pb.set_postfix_str(f'{p.name} pass {r + 1}/{repeats}')
+                for k, msg in enumerate(msgs):
+                    timer = Timer()
+                    g, ms = process_frame(p, ctrl, msg, k / CAMERA_HZ, timer)
+                    per_frame[p.name][r, k] = ms
+                    for s in STAGES:
+                        stages[p.name][s][r, k] = timer.ms.get(s, 0.0)
+                    if r == 0:
+                        geoms[p.name].append(g)
+                    pb.update()
+                log(f'{p.name} pass {r + 1}/{repeats}: median '
+                    f'{np.median(per_frame[p.name][r]):.1f} ms/frame')
     out = {}
     for p in pipes:
         frame_ms = np.median(per_frame[p.name], axis=0)
@@ -827,8 +833,8 @@ def start_nodes(params_file: str, camera: PinholeCamera, cpus: set[int],
                    '--params-file', params_file, '--log-level', 'warn']
             for k, v in values.items():
                 cmd += ['-p', f'{node}:{k}:={v}']
-            procs[mod] = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
-                                          stderr=subprocess.DEVNULL)
+            procs[mod] = stopping.register(subprocess.Popen(
+                cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     finally:
         os.sched_setaffinity(0, own)
     return procs
@@ -1261,6 +1267,7 @@ def _run(args: argparse.Namespace) -> int:
                          'model': 'core.models epipoles / homography_elements, '
                                   f'd_pi/n_z = {d_over_nz}'},
         }
+        stopping.keep_partial(results=results)  # what an interrupted bench's JSON keeps
         if args.profile:
             log('profiling')
             results['profile'] = {p.name: profile_pipeline(p, msgs, configs, camera)
@@ -1400,10 +1407,8 @@ def print_table(r: dict) -> None:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog='twoview-servo bench', description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
+    from ..cli import main as cli_main
+    return cli_main(['bench', *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == '__main__':

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import shutil
@@ -65,6 +66,8 @@ from ..core.features import FeatureMatcher
 from ..core.geometry_types import TwoViewGeometry
 from ..core.p3dx import VelocityLimits
 from ..core.servo import ServoLoop
+
+log = logging.getLogger('twoview_servo_ros.replay')
 
 IMAGE = '/camera/image_raw'
 CAMERA_INFO = '/camera/camera_info'
@@ -443,7 +446,7 @@ def replay(args: argparse.Namespace) -> int:
     tol = args.tolerance
     if tol is not None and 'max_abs_dv' in agree and \
             max(agree['max_abs_dv'], agree['max_abs_dw']) > tol:
-        print(f'disagreement above --tolerance {tol:g}', file=sys.stderr)
+        log.error(f'disagreement above --tolerance {tol:g}')
         return 3
     return 0
 
@@ -488,7 +491,7 @@ def plot(args: argparse.Namespace) -> int:
     if not rows:
         raise ReplayError(f'bag {bag}: the recorded servo never left idle')
     if not rec.odom:
-        print(f'warning: bag {bag} has no {ODOM}: the path panel is empty', file=sys.stderr)
+        log.warning(f'bag {bag} has no {ODOM}: the path panel is empty')
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f'.{out.stem}.partial-', suffix='.png', dir=out.parent)
     os.close(fd)
@@ -511,8 +514,7 @@ def _guarded(fn):
         try:
             return fn(args)
         except (BagError, ReplayError, ValueError, OSError) as exc:
-            print(f"twoview-servo {getattr(args, 'cmd', fn.__name__)}: error: {exc}",
-                  file=sys.stderr)
+            log.error(f"twoview-servo {getattr(args, 'cmd', fn.__name__)}: error: {exc}")
             return 1
     return run
 

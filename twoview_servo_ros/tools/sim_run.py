@@ -26,12 +26,24 @@ simulator steps on its lockstep timeout and the controller's watchdog commands z
 ``watchdog_timeout_s``; a short ``--lockstep-timeout`` keeps the outage short in wall time.
 The summary's ``fault`` records the times, the matcher's exit code and the pose at the kill.
 
+The run ends with one ``end_reason`` of ``core.outcome`` (in the summary, and the exit code
+follows from it): ``converged``; ``timed_out`` at ``--duration``; ``no_model`` /
+``target_lost`` after ``--give-up-s`` simulated seconds in a row without a valid model
+(servo/state ``delta`` = -1; ``core.giveup``), none found yet / after one was had;
+``interrupted`` on SIGINT / SIGTERM: the robot gets a zero command, the summary of the run so
+far is written, exit 130 (a second Ctrl-C ends at once); ``error`` when a node died or a
+setup step timed out (exit 1, the JSON says why).
+
+Progress (on a terminal, not with ``-q``): a tqdm bar of servo time against ``--duration``
+with the real-time factor, phase, delta, matches and inliers, and the end reason.
+
 The children are always stopped (SIGINT, then SIGKILL) on the way out.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import re
@@ -45,11 +57,16 @@ from typing import Any, Optional
 
 import numpy as np
 
+from .. import report, stopping
 from ..core import params as core_params
-from ..core.params import default_params_path
 from ..core.frames import Pose2D, ros_to_paper
+from ..core.giveup import DEFAULT_GIVE_UP_S, GiveUp
 from ..core.metrics import summarise
+from ..core.outcome import exit_code
+from ..core.params import default_params_path
 from ..dds import apply_one_host_profile
+
+log = logging.getLogger('twoview_servo_ros.sim')  # also when run as __main__
 
 CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
 _FLOAT = r'([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)'
@@ -89,7 +106,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--fault-kill-matcher', nargs=2, type=float, metavar=('AT', 'DOWN'),
                    default=None, help='SIGKILL feature_matcher at servo time AT (simulated '
                    's) and start it again DOWN simulated s later, with the same target')
-    p.add_argument('--quiet', action='store_true', help='no progress lines')
+    p.add_argument('--give-up-s', type=float, default=DEFAULT_GIVE_UP_S,
+                   help='simulated seconds in a row without a valid model after which the '
+                   'run ends as no_model (none found yet) or target_lost, exit 3 '
+                   '(default %(default)g)')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -165,6 +185,7 @@ def stop_children(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> d
         except subprocess.TimeoutExpired:
             p.kill()
             codes[name] = p.wait()
+        stopping.unregister(p)
     return codes
 
 
@@ -222,6 +243,12 @@ class Evaluator:
         n.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(depth=100))
         self.clients = {name: n.create_client(Trigger, name) for name in
                         ('go_to_target', 'reset_to_start', 'capture_target', 'start', 'stop')}
+        self.cmd_pub = n.create_publisher(Twist, 'cmd_vel', 10)
+        self.Twist = Twist
+
+    def publish_zero(self) -> None:
+        """A zero command straight to the robot (the run is being stopped)."""
+        self.cmd_pub.publish(self.Twist())
 
     def _on_state(self, msg: Any) -> None:
         from ..nodes import conversions as conv
@@ -278,22 +305,27 @@ class Evaluator:
         self.images.clear()
         return target
 
-    def spin(self, seconds: float) -> None:
+    def spin(self, seconds: float, interruptible: bool = True) -> None:
         end = time.monotonic() + seconds
         while True:
+            if interruptible:
+                stopping.check()  # a Ctrl-C lands here, between callbacks
             self.exec.spin_once(timeout_sec=max(min(end - time.monotonic(), 0.05), 0.0))
             if time.monotonic() >= end:
                 return
 
-    def call(self, name: str, timeout_s: float) -> tuple[bool, str]:
+    def call(self, name: str, timeout_s: float, interruptible: bool = True
+             ) -> tuple[bool, str]:
         cli = self.clients[name]
         end = time.monotonic() + timeout_s
         while not cli.service_is_ready():
             if time.monotonic() > end:
                 raise TimeoutError(f'service {name!r} not available after {timeout_s:g} s')
-            self.spin(0.1)
+            self.spin(0.1, interruptible)
         fut = cli.call_async(self.Trigger.Request())
         while not fut.done():
+            if interruptible:
+                stopping.check()
             if time.monotonic() > end:
                 raise TimeoutError(f'service {name!r} did not answer within {timeout_s:g} s')
             self.exec.spin_once(timeout_sec=0.05)
@@ -314,7 +346,7 @@ def _stamp_in(message: str, what: str) -> float:
     return float(m.group(1))
 
 
-def teach_and_place(ev: Evaluator, timeout_s: float, log) -> tuple[float, float]:
+def teach_and_place(ev: Evaluator, timeout_s: float) -> tuple[float, float]:
     """Teach the target at the target pose, put the robot at the start, start the servo.
 
     Returns the simulated times of the reset to the start pose and of the target image
@@ -330,7 +362,7 @@ def teach_and_place(ev: Evaluator, timeout_s: float, log) -> tuple[float, float]
         if time.monotonic() > end:
             raise TimeoutError(f'no target image after the move: {msg}')
         ev.spin(0.1)
-    log(f'target: {msg}')
+    log.info(f'target: {msg}')
     t_image = _stamp_in(msg, 'image stamp')
     ok, msg = ev.call('reset_to_start', timeout_s)
     t_reset = _stamp_in(msg, 'sim time')
@@ -343,7 +375,7 @@ def teach_and_place(ev: Evaluator, timeout_s: float, log) -> tuple[float, float]
     ok, msg = ev.call('start', timeout_s)
     if not ok:
         raise RuntimeError(f'start failed: {msg}')
-    log(f'servo started (reset at sim time {t_reset:.2f} s)')
+    log.info(f'servo started (reset at sim time {t_reset:.2f} s)')
     return t_reset, t_image
 
 
@@ -425,8 +457,8 @@ class MatcherFault:
         elif self.state == 'down' and now >= self.record['killed_sim_s'] + self.down_s:
             f = open(self.log_dir / 'matcher_node.restart.log', 'w')
             self.files.append(f)
-            procs['matcher_node'] = subprocess.Popen(self.cmd, stdout=f,
-                                                     stderr=subprocess.STDOUT, env=self.env)
+            procs['matcher_node'] = stopping.register(subprocess.Popen(
+                self.cmd, stdout=f, stderr=subprocess.STDOUT, env=self.env))
             ev.target_pub.publish(self.target_msg)  # latched: the new matcher gets it
             self.state = 'restarted'
             self.record.update(restarted_sim_s=now, restarted_servo_s=now - self.t0)
@@ -442,11 +474,75 @@ class MatcherFault:
 
 
 def run(args: argparse.Namespace) -> int:
-    log = (lambda s: None) if args.quiet else (lambda s: print(f'[sim] {s}', flush=True))
+    """The ``sim`` subcommand; the exit code follows from the run's ``end_reason``."""
+    with stopping.deferred():  # a signal is acted on between ROS callbacks, never inside one
+        return _run(args)
+
+
+class _Progress:
+    """The tqdm bar of a run: servo time against the duration, and how the loop is doing."""
+
+    def __init__(self, duration: float, quiet: bool) -> None:
+        self.bar = report.bar(duration, 'sim', unit='s', quiet=quiet,
+                              bar_format='{desc} {percentage:3.0f}%|{bar}| {n:.1f}/{total:.0f} '
+                              's sim [{elapsed}<{remaining}{postfix}]')
+        self.wall0 = time.monotonic()
+        self.t0: Optional[float] = None
+        self.next_debug = 0.0
+
+    def update(self, st: dict, health: Optional[tuple[int, int, int]], giveup: GiveUp) -> None:
+        if self.t0 is None:
+            self.t0 = st['stamp']
+        sim_s = st['stamp'] - self.t0
+        rtf = sim_s / max(time.monotonic() - self.wall0, 1e-9)
+        m, fi, hi = health if health is not None else (-1, -1, -1)
+        fields = {'rtf': f'{rtf:.2f}', 'phase': st['phase'], 'delta': f"{st['delta']:+d}",
+                  'matches': m, 'F/H inliers': f'{fi}/{hi}'}
+        if giveup.without_model_s > 0:
+            fields['no model'] = f'{giveup.without_model_s:.1f}/{giveup.give_up_s:g} s'
+        self.bar.n = min(max(float(st['t_servo']), 0.0), float(self.bar.total))
+        self.bar.set_postfix(fields, refresh=True)
+        if sim_s >= self.next_debug:
+            log.debug(f"sim {sim_s:6.1f} s, servo {st['t_servo']:6.1f} s: " + ', '.join(
+                f'{k} {v}' for k, v in fields.items()))
+            self.next_debug += 10.0
+
+    def close(self, reason: str) -> None:
+        self.bar.set_postfix_str(f'end: {reason}', refresh=True)
+        self.bar.close()
+
+
+def _summary(ev: Evaluator, states: list[dict], args: argparse.Namespace,
+             extra: dict[str, Any], converged: bool, all_commands: bool = False
+             ) -> Optional[dict]:
+    """The ``core.metrics.summarise`` summary of the states so far (None without any)."""
+    rows = build_rows(states, ev.odom, ev.health)
+    if not rows:
+        return None
+    lat = np.array(ev.latencies_ms) if ev.latencies_ms else np.array([math.nan])
+    start = Pose2D(args.start[0], args.start[1], math.radians(args.start[2]))
+    wall = extra.get('wall_s', 0.0)
+    n_frames = len(states)
+    extra = dict(extra, frames=n_frames,
+                 loop_rate_hz=(n_frames - 1) / wall if n_frames > 1 and wall > 0 else 0.0,
+                 latency_ms={'median': float(np.median(lat)),
+                             'p99': float(np.percentile(lat, 99))})
+    summary = summarise(rows, start, converged, switch_times(rows), extra).summary
+    summary['trajectory'] = [[r['t'], r['x'], r['z'], r['phi']] for r in rows]
+    summary['rows'] = rows
+    t_end = math.inf if all_commands else states[-1]['stamp']
+    summary['commands'] = [[ns * 1e-9, v, w] for ns, v, w in ev.commands
+                           if ns * 1e-9 <= t_end + 1e-9]
+    return summary
+
+
+def _run(args: argparse.Namespace) -> int:
+    quiet = bool(getattr(args, 'quiet', False))
     params_file = str(Path(args.params) if args.params else default_params_path())
     flat = core_params.load_params_file(params_file, 'switching_controller')
     t2 = float(flat.get('controller.T2', 80.0))
     duration = float(args.duration) if args.duration is not None else 1.5 * t2
+    giveup = GiveUp(float(args.give_up_s))  # ValueError (exit 2) before anything starts
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix='sim_run_'))
     log_dir.mkdir(parents=True, exist_ok=True)
     procs: dict[str, subprocess.Popen] = {}
@@ -454,28 +550,39 @@ def run(args: argparse.Namespace) -> int:
     ev: Optional[Evaluator] = None
     rec: Optional[subprocess.Popen] = None
     fault: Optional[MatcherFault] = None
+    bar: Optional[_Progress] = None
     summary: Optional[dict] = None
-    status = 1
+    reason = 'error'
+    error = ''
+    extra: dict[str, Any] = {'controller': args.controller, 'scene': args.scene,
+                             'seed': int(args.seed), 'params_file': params_file,
+                             'give_up_s': giveup.give_up_s}
+    states: list[dict] = []
+    alive: dict[str, bool] = {}
+    wall0 = time.monotonic()
     try:
         env = _child_env()
         if args.record:
             from . import replay
             f = open(log_dir / 'bag_record.log', 'w')
             files.append(f)
-            rec = replay.start_recorder(args.record, None, env, use_sim_time=True, stdout=f)
+            rec = stopping.register(replay.start_recorder(args.record, None, env,
+                                                          use_sim_time=True, stdout=f))
         cmds = node_commands(args, params_file)
         for name, cmd in cmds.items():
             f = open(log_dir / f'{name}.log', 'w')
             files.append(f)
-            procs[name] = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+            procs[name] = stopping.register(subprocess.Popen(
+                cmd, stdout=f, stderr=subprocess.STDOUT, env=env))
         ev = Evaluator(keep_images=args.fault_kill_matcher is not None)
-        t_reset, t_target_image = teach_and_place(ev, args.setup_timeout, log)
+        t_reset, t_target_image = teach_and_place(ev, args.setup_timeout)
+        extra.update(t_reset_sim_s=t_reset, target_stamp_s=t_target_image)
         if args.fault_kill_matcher is not None:
             fault = MatcherFault(*args.fault_kill_matcher, cmds['matcher_node'], env, log_dir,
-                                 files, ev, ev.keep_target(t_target_image), log)
+                                 files, ev, ev.keep_target(t_target_image), log.info)
         wall0 = time.monotonic()
-        converged = False
-        next_log = 0.0
+        bar = _Progress(duration, quiet)
+        seen = 0
         while True:
             ev.spin(0.05)
             if fault is not None:
@@ -484,88 +591,103 @@ def run(args: argparse.Namespace) -> int:
                     and not (fault is not None and fault.down and n == 'matcher_node')]
             if dead:
                 raise RuntimeError(f'node processes exited: {dead} (logs in {log_dir})')
-            done = next((i for i, st in enumerate(ev.states)
-                         if st['converged'] or st['t_servo'] >= duration), None)
-            if done is not None:
-                # the run ends at that frame: what follows depends on when `stop` lands
-                converged = bool(ev.states[done]['converged'])
-                del ev.states[done + 1:]
-                break
+            end = None
+            for i in range(seen, len(ev.states)):
+                st = ev.states[i]
+                if st['phase'] == 'idle':  # an answer to a frame before `start`
+                    continue
+                why = giveup.update(st['stamp'], st['delta'] >= 0)
+                if st['converged']:
+                    end = (i, 'converged')
+                elif st['t_servo'] >= duration:
+                    end = (i, 'timed_out')
+                elif why is not None:
+                    end = (i, why)
+                if end is not None:
+                    break
             if ev.states:
-                last = ev.states[-1]
-                if not args.quiet and last['t_servo'] >= next_log:
-                    log(f"t = {last['t_servo']:6.1f} s  delta {last['delta']:+d}  "
-                        f"v {last['v']:+.3f}  w {last['w']:+.3f}  {last['phase']}")
-                    next_log += 10.0
+                last = ev.states[end[0] if end else -1]
+                bar.update(last, ev.health.get(int(round(last['stamp'] * 1e9))), giveup)
+            seen = len(ev.states)
+            if end is not None:
+                # the run ends at that frame: what follows depends on when `stop` lands
+                reason = end[1]
+                del ev.states[end[0] + 1:]
+                break
             if time.monotonic() - wall0 > 30.0 * duration + 120.0:
                 raise TimeoutError('the loop made no progress')
-        wall = time.monotonic() - wall0
         ev.recording = False
         states = list(ev.states)
         alive = {n: p.poll() is None for n, p in procs.items()}
         ev.call('stop', 10.0)
-        rows = build_rows(states, ev.odom, ev.health)
-        if not rows:
-            raise RuntimeError('no servo state with a matching ground-truth pose')
-        lat = np.array(ev.latencies_ms) if ev.latencies_ms else np.array([math.nan])
-        n_frames = len(ev.states)
-        start = Pose2D(args.start[0], args.start[1], math.radians(args.start[2]))
-        extra = {
-            'loop_rate_hz': (n_frames - 1) / wall if n_frames > 1 and wall > 0 else 0.0,
-            'latency_ms': {'median': float(np.median(lat)), 'p99': float(np.percentile(lat, 99))},
-            'controller': args.controller, 'scene': args.scene, 'seed': int(args.seed),
-            'frames': n_frames, 'wall_s': wall, 't_reset_sim_s': t_reset,
-            'target_stamp_s': t_target_image,
-            'params_file': params_file,
-        }
-        result = summarise(rows, start, converged, switch_times(rows), extra)
-        summary = result.summary
-        summary['trajectory'] = [[r['t'], r['x'], r['z'], r['phi']] for r in rows]
-        summary['rows'] = rows
-        t_end = states[-1]['stamp']
-        summary['commands'] = [[ns * 1e-9, v, w] for ns, v, w in ev.commands
-                               if ns * 1e-9 <= t_end + 1e-9]
-        summary['nodes_alive_at_end'] = {NODE_NAMES[n]: a for n, a in alive.items()}
-        if fault is not None:
-            summary['fault'] = fault.summary(states)
-        if args.plot:
-            from .plots import plot_run
-            plot_run(rows, args.plot, title=f'{args.controller} from {tuple(args.start)} '
-                     f'({args.scene})')
-        e = summary['final_error']
-        log(f"final error {100 * e['position_m']:.1f} cm, {e['phi_deg']:.2f} deg; "
-            f"converged {converged}; {summary['loop_rate_hz']:.1f} frames/s wall")
-        status = 0 if converged else 3
-    except (RuntimeError, TimeoutError) as exc:
-        print(f'[sim] error: {exc} (node logs in {log_dir})', file=sys.stderr)
-        status = 1
-    finally:
+    except KeyboardInterrupt:
+        reason = 'interrupted'
+        alive = {n: p.poll() is None for n, p in procs.items()}
         if ev is not None:
+            states = list(ev.states)
+            if alive.get('controller_node'):
+                try:  # the controller answers every frame with zero from now on
+                    ev.call('stop', 1.0, interruptible=False)
+                except TimeoutError:  # it is going down too (the terminal's Ctrl-C)
+                    pass
+            ev.publish_zero()
+            ev.spin(0.2, interruptible=False)  # record the zero as it comes back
+            ev.recording = False
+    except (RuntimeError, TimeoutError) as exc:
+        reason, error = 'error', str(exc)
+        log.error(f'{exc} (node logs in {log_dir})')
+        if ev is not None:
+            states = list(ev.states)
+    finally:
+        if bar is not None:
+            bar.close(reason)
+        wall = time.monotonic() - wall0
+        extra['wall_s'] = wall
+        if ev is not None:
+            summary = _summary(ev, states, args, extra, reason == 'converged',
+                               all_commands=reason == 'interrupted')
             ev.close()
         codes = stop_children(procs)
         if rec is not None:  # after the nodes, so the controller's final zero is recorded
             from . import replay
             replay.stop_recorder(rec)
+            stopping.unregister(rec)
         for f in files:
             f.close()
         bad = {n: c for n, c in codes.items() if c != 0}
         if bad:
-            print(f'[sim] node exit codes {bad} (logs in {log_dir})', file=sys.stderr)
-    if summary is not None and args.json:  # after the children stopped: their exit codes
+            log.warning(f'node exit codes {bad} (logs in {log_dir})')
+    if summary is None:
+        summary = dict(extra, converged=False, frames=len(states))
+    summary['end_reason'] = reason
+    if error:
+        summary['error'] = error
+    summary['nodes_alive_at_end'] = {NODE_NAMES[n]: a for n, a in alive.items()}
+    if fault is not None:
+        summary['fault'] = fault.summary(states)
+    if args.plot and summary.get('rows'):
+        from .plots import plot_run
+        plot_run(summary['rows'], args.plot, title=f'{args.controller} from '
+                 f'{tuple(args.start)} ({args.scene}): {reason}')
+    if 'final_error' in summary:
+        e = summary['final_error']
+        log.info(f"end: {reason}; final error {100 * e['position_m']:.1f} cm, "
+                 f"{e['phi_deg']:.2f} deg; {summary['loop_rate_hz']:.1f} frames/s wall")
+    else:
+        log.info(f'end: {reason} before the servo ran')
+    if args.json:  # after the children stopped: their exit codes
         summary['exit_codes'] = {NODE_NAMES[n]: c for n, c in codes.items()}
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         with open(args.json, 'w') as f:
             json.dump(summary, f, indent=1, allow_nan=True)
-    return status
+    return exit_code(reason)
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog='twoview-servo')
-    sub = parser.add_subparsers(dest='command', required=True)
-    add_parser(sub)
-    args = parser.parse_args(argv)
-    return args.func(args)
+    """``python -m twoview_servo_ros.tools.sim_run ...``: the same as ``twoview-servo sim``."""
+    from ..cli import main as cli_main
+    return cli_main(['sim', *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == '__main__':
-    raise SystemExit(main(['sim'] + sys.argv[1:] if sys.argv[1:2] != ['sim'] else sys.argv[1:]))
+    raise SystemExit(main(sys.argv[2:] if sys.argv[1:2] == ['sim'] else sys.argv[1:]))
