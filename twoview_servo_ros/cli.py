@@ -19,7 +19,7 @@ from . import one_blas_thread, report, stopping
 from .core.frames import Pose2D
 from .core.giveup import DEFAULT_GIVE_UP_S, end_reason
 from .core.metrics import success
-from .core.outcome import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED
+from .core.outcome import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED, exit_code
 from .core.params import configs_from_flat, default_params_path, load_params_file
 
 log = logging.getLogger('twoview_servo_ros.cli')  # also when run as __main__
@@ -73,7 +73,7 @@ def cmd_synth(args) -> int:
           f"z {e['z_m'] * 100:.2f}), phi {e['phi_deg']:.3f} deg; converged={s['converged']}; "
           f"switches at {[round(x, 1) for x in s['switch_times_s']]}; "
           f"duration {s['duration_s']:.1f} s; end {s['end_reason']}")
-    return 0
+    return exit_code(s['end_reason'])
 
 
 def _run_one(job, give_up_s: float = DEFAULT_GIVE_UP_S) -> dict:
@@ -324,7 +324,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     report.setup_logging(getattr(args, 'verbose', 0), getattr(args, 'quiet', False))
     stopping.reset()
-    stopping.install()
+    previous = stopping.install()
     try:
         rc = int(args.func(args) or 0)
         if rc == EXIT_INTERRUPTED:
@@ -342,6 +342,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                 log.error(f'could not write {written}: {exc}')
         stopping.exit_message()
         return EXIT_INTERRUPTED
+    finally:
+        stopping.restore(previous)  # cli.main called in-process (tests) leaves no trace
 
 
 if __name__ == '__main__':

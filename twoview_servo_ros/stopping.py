@@ -35,7 +35,6 @@ class _State:
         self.defer = 0
         self.children: list[subprocess.Popen] = []
         self.partial: dict[str, Any] = {}
-        self.installed = False
 
 
 _state = _State()
@@ -54,14 +53,21 @@ def _handler(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
 
-def install() -> None:
-    """Take SIGINT and SIGTERM (main thread only; a no-op elsewhere)."""
+def install() -> dict[int, Any]:
+    """Take SIGINT and SIGTERM (main thread only; a no-op elsewhere); the handlers before."""
+    previous: dict[int, Any] = {}
     try:
         for s in _SIGNALS:
-            signal.signal(s, _handler)
+            previous[s] = signal.signal(s, _handler)
     except ValueError:  # not the main thread
-        return
-    _state.installed = True
+        return previous
+    return previous
+
+
+def restore(previous: dict[int, Any]) -> None:
+    """Put back the handlers :func:`install` replaced."""
+    for s, h in previous.items():
+        signal.signal(s, h if h is not None else signal.SIG_DFL)
 
 
 def reset() -> None:
