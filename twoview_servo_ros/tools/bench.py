@@ -1311,6 +1311,8 @@ def _run(args: argparse.Namespace) -> int:
                 results['ros'] = ros_figures(args, params_file, camera, target, frames,
                                              ros_cpus, (ros_dur,), log)
             except (RuntimeError, OSError) as exc:  # keep the figures measured so far
+                if stopping.requested():  # a Ctrl-C that came out of rclpy as an error
+                    raise KeyboardInterrupt from exc
                 log(f'ROS measurements failed: {exc}')
                 results['ros'] = {'skipped': f'failed: {exc}'}
     results['meta'] = {

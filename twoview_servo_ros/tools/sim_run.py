@@ -169,8 +169,20 @@ def policy_name(controller: str, params_file: str) -> str:
     return 'inliers' if name in ('epipolar', 'homography') else str(name)
 
 
-def stop_children(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> dict[str, int]:
-    """SIGINT every child, wait up to ``grace_s``, then SIGKILL the rest; their exit codes."""
+def stop_children(procs: dict[str, subprocess.Popen], grace_s: float = 5.0,
+                  settle_s: float = 0.0) -> dict[str, int]:
+    """SIGINT every child, wait up to ``grace_s``, then SIGKILL the rest; their exit codes.
+
+    ``settle_s``: first let the children exit on their own for up to that long (after a
+    terminal's Ctrl-C they got the SIGINT already; a second one could land in the
+    interpreter's teardown and kill the process by the signal).
+    """
+    settle_end = time.monotonic() + settle_s
+    for p in procs.values():
+        try:
+            p.wait(timeout=max(settle_end - time.monotonic(), 0.0) if settle_s > 0 else 0.0)
+        except subprocess.TimeoutExpired:
+            pass
     for p in procs.values():
         if p.poll() is None:
             try:
@@ -647,7 +659,9 @@ def _run(args: argparse.Namespace) -> int:
             summary = _summary(ev, states, args, extra, reason == 'converged',
                                all_commands=reason == 'interrupted')
             ev.close()
-        codes = stop_children(procs)
+        t_stop = time.monotonic()
+        codes = stop_children(procs, settle_s=1.0 if reason == 'interrupted' else 0.0)
+        log.debug(f'nodes stopped in {time.monotonic() - t_stop:.2f} s')
         if rec is not None:  # after the nodes, so the controller's final zero is recorded
             from . import replay
             replay.stop_recorder(rec)
@@ -665,7 +679,9 @@ def _run(args: argparse.Namespace) -> int:
     summary['nodes_alive_at_end'] = {NODE_NAMES[n]: a for n, a in alive.items()}
     if fault is not None:
         summary['fault'] = fault.summary(states)
-    if args.plot and summary.get('rows'):
+    if args.plot and summary.get('rows') and reason == 'interrupted':
+        log.info(f'no plot for an interrupted run ({args.plot}); the JSON has its rows')
+    elif args.plot and summary.get('rows'):
         from .plots import plot_run
         plot_run(summary['rows'], args.plot, title=f'{args.controller} from '
                  f'{tuple(args.start)} ({args.scene}): {reason}')
