@@ -1,4 +1,4 @@
-"""The online plane-scale estimator (core.scale) and the give-up rule (core.outcome)."""
+"""The online plane-scale estimator (core.scale) and the exit codes of the end reasons."""
 import math
 
 import numpy as np
@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from twoview_servo_ros.core.frames import Pose2D, unicycle_step
-from twoview_servo_ros.core.outcome import END_REASONS, GiveUp, exit_code
+from twoview_servo_ros.core.outcome import END_REASONS, exit_code
 from twoview_servo_ros.core.scale import PlaneScaleEstimator
 
 
@@ -62,19 +62,6 @@ def test_bad_priors_are_rejected():
     for bad in (0.0, 3.0, math.nan):
         with pytest.raises(ValueError, match='negative'):
             PlaneScaleEstimator(prior=bad)
-
-
-def test_give_up_names_the_two_cases():
-    g = GiveUp(2.0)
-    assert [g.update(t, False) for t in (0.0, 1.0, 1.9)] == [None, None, None]
-    assert g.update(2.0, False) == 'no_model'
-    g = GiveUp(2.0)
-    assert g.update(0.0, True) is None
-    assert g.update(1.5, True) is None
-    assert g.update(3.4, False) is None  # 1.9 s since the last valid model
-    assert g.update(3.5, False) == 'target_lost'
-    never = GiveUp(0.0)
-    assert all(never.update(t, False) is None for t in range(100))
 
 
 def test_every_end_reason_has_an_exit_code():

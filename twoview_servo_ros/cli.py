@@ -5,6 +5,7 @@ import argparse
 import dataclasses
 import importlib
 import json
+import logging
 import math
 import os
 import sys
@@ -15,11 +16,13 @@ from typing import Optional, Sequence
 import numpy as np
 
 from . import cli_types as T
-from . import one_blas_thread
+from . import one_blas_thread, report, stopping
 from .core.frames import Pose2D
 from .core.metrics import success
-from .core.outcome import EXIT_NOT_CONVERGED, EXIT_OK
+from .core.outcome import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED, exit_code
 from .core.params import RANGES, configs_from_flat, default_params_path, load_params_file
+
+log = logging.getLogger('twoview_servo_ros.cli')  # also when run as __main__
 
 PAPER_STARTS = ((-2.0, -10.0, -20.0), (-8.0, -20.0, -10.0), (5.0, -15.0, 5.0))
 REAL_START = (1.0, -3.0, 0.0)
@@ -32,14 +35,11 @@ def load_configs(path: Optional[str]) -> dict:
     return configs_from_flat(flat)
 
 
-def progress(i: int, n: int, label: str = '') -> None:
-    """A one-line progress bar on stderr."""
-    width = 30
-    k = int(width * i / max(n, 1))
-    sys.stderr.write(f'\r[{"#" * k}{"." * (width - k)}] {i}/{n} {label:<30}')
-    if i >= n:
-        sys.stderr.write('\n')
-    sys.stderr.flush()
+def with_give_up(args, controller):
+    """``--give-up-s`` over the params file's ``controller.give_up_s``."""
+    if getattr(args, 'give_up_s', None) is None:
+        return controller
+    return dataclasses.replace(controller, give_up_s=args.give_up_s)
 
 
 def synth_config(args, configs: dict, **over):
@@ -50,7 +50,7 @@ def synth_config(args, configs: dict, **over):
         policy = dataclasses.replace(policy, name=name)
     elif getattr(args, 'policy', None):
         policy = dataclasses.replace(policy, name=args.policy)
-    controller = configs['controller']
+    controller = with_give_up(args, configs['controller'])
     if getattr(args, 'rho', None) is not None:
         controller = dataclasses.replace(controller, rho=args.rho)
     kw = dict(start=Pose2D(args.start[0], args.start[1], math.radians(args.start[2])),
@@ -78,14 +78,14 @@ def cmd_synth(args) -> int:
     print(f"final error: {e['position_m'] * 100:.2f} cm (x {e['x_m'] * 100:.2f}, "
           f"z {e['z_m'] * 100:.2f}), phi {e['phi_deg']:.3f} deg; converged={s['converged']}; "
           f"switches at {[round(x, 1) for x in s['switch_times_s']]}; "
-          f"duration {s['duration_s']:.1f} s")
-    return EXIT_OK if s['converged'] else EXIT_NOT_CONVERGED
+          f"duration {s['duration_s']:.1f} s; end {s['end_reason']}")
+    return exit_code(s['end_reason'])
 
 
-def _run_one(job):
+def _run_one(job) -> dict:
+    """One synthetic run's summary, with its ``end_reason`` (a sweep worker)."""
     from .core.synthetic import run_synthetic
-    cfg = job
-    return run_synthetic(cfg)
+    return run_synthetic(job).summary
 
 
 def cmd_paper(args) -> int:
@@ -130,10 +130,11 @@ def cmd_paper(args) -> int:
             start=pose(PAPER_STARTS[0]), scene='planar', policy=hom,
             principal_offset_px=o, **base)))
     results = []
-    for i, (fig, label, cfg) in enumerate(jobs):
-        progress(i, len(jobs), f'{fig} {label}')
-        results.append((fig, label, run_synthetic(cfg)))
-    progress(len(jobs), len(jobs), 'done')
+    with report.bar(len(jobs), 'paper', quiet=args.quiet) as pb:
+        for fig, label, cfg in jobs:
+            pb.set_postfix_str(f'{fig} {label}')
+            results.append((fig, label, run_synthetic(cfg)))
+            pb.update()
 
     def group(name):
         return [(lab, r.rows) for f, lab, r in results if f == name]
@@ -175,61 +176,94 @@ def cmd_sweep(args) -> int:
         phi = rng.uniform(-20.0, 20.0)
         jobs.append(SynthConfig(start=Pose2D(x, z, math.radians(phi)), scene=args.scene,
                                 noise_px=args.noise_px, seed=args.seed + i,
-                                controller=cfgs['controller'], policy=cfgs['policy'],
+                                controller=with_give_up(args, cfgs['controller']),
+                                policy=cfgs['policy'],
                                 estimator=cfgs['estimator']))
     t0 = time.time()
-    results = []
+    results: list[dict] = []
     workers = max(1, min(args.workers, os.cpu_count() or 1))
-    if workers > 1:
-        import multiprocessing as mp
-        one_blas_thread()  # the spawned workers inherit it before they import numpy
-        with mp.get_context('spawn').Pool(workers) as pool:
-            for i, r in enumerate(pool.imap(_run_one, jobs)):
-                results.append(r.summary)
-                progress(i + 1, len(jobs))
-    else:
-        for i, job in enumerate(jobs):
-            results.append(_run_one(job).summary)
-            progress(i + 1, len(jobs))
-    from .tools.sweep_sim import report as sweep_report
-    rep = sweep_report(results, scene=args.scene, noise_px=args.noise_px, world='synthetic')
+    pb = report.bar(len(jobs), 'sweep', quiet=args.quiet)
+    n_ok = 0
+
+    def done(summary: dict) -> None:
+        nonlocal n_ok
+        results.append(summary)
+        n_ok += success(summary)
+        pb.update()
+        pb.set_postfix(success=f'{n_ok}/{len(results)}')
+
+    interrupted = False
+    try:
+        if workers > 1:
+            import multiprocessing as mp
+            one_blas_thread()  # the spawned workers inherit it before they import numpy
+            with mp.get_context('spawn').Pool(workers, stopping.ignore_in_worker) as pool:
+                for summary in pool.imap(_run_one, jobs):
+                    done(summary)
+        else:
+            for job in jobs:
+                done(_run_one(job))
+    except KeyboardInterrupt:  # the pool is terminated by its `with`; keep the runs done
+        interrupted = True
+    finally:
+        pb.close()
+    return _sweep_output(args, results, len(jobs), t0, interrupted,
+                         world='synthetic', noise_px=args.noise_px)
+
+
+def _sweep_output(args, runs: list[dict], n_planned: int, t0: float, interrupted: bool,
+                  **info) -> int:
+    """The report on stdout and in ``--json`` (``{"report", "runs"}``), the success map."""
+    from .tools import sweep_sim
+    rep = sweep_sim.report(runs, scene=args.scene, seed=args.seed, n_planned=n_planned,
+                           **info)
     rep['wall_s'] = time.time() - t0
+    if interrupted:
+        rep['end_reason'] = 'interrupted'
+        log.warning(f'interrupted after {len(runs)} of {n_planned} runs')
     print(json.dumps(rep, indent=2))
     if args.json:
+        out = {'report': rep, 'runs': runs}
+        if interrupted:
+            out['end_reason'] = 'interrupted'
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({'report': rep, 'runs': results}, indent=1))
-    return 0
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    if getattr(args, 'plot', None) and runs:
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        sweep_sim.plot_success_map(runs, args.plot, f'{info.get("world")} sweep, '
+                                   f'{args.scene} scene, seed {args.seed}')
+    return EXIT_INTERRUPTED if interrupted else 0
 
 
 def cmd_sweep_sim(args) -> int:
     """The rendered sweep (tools/sweep_sim.py): in-process lockstep loops in the world."""
-    from .core.params import load_params_file
     from .tools import sweep_sim
     p = args.params or default_params_path()
     flat = load_params_file(p, 'switching_controller') if p else {}
     configs_from_flat(flat)  # bad parameters: exit 2 before any run
     jobs = sweep_sim.jobs_for(args.n, args.seed, args.scene, flat, args.give_up_s)
     t0 = time.time()
-    done = []
+    runs: list[dict] = []
+    pb = report.bar(len(jobs), 'rendered sweep', quiet=args.quiet)
 
-    def on_done(i, s):
-        done.append(s)
-        ok = sum(success(r) for r in done)
-        progress(len(done), len(jobs), f'{ok}/{len(done)} ok')
+    def done(i: int, summary: dict) -> None:
+        runs.append(summary)
+        pb.update()
+        pb.set_postfix(success=f'{sum(success(r) for r in runs)}/{len(runs)}')
+        log.info(f"run {i}: start {tuple(round(v, 2) for v in summary['start'].values())} "
+                 f"-> {100 * summary['final_error']['position_m']:.1f} cm, "
+                 f"{summary['final_error']['phi_deg']:.2f} deg, {summary['end_reason']}")
 
-    runs = sweep_sim.run_sweep(jobs, max(1, min(args.workers, os.cpu_count() or 1)), on_done)
-    rep = sweep_sim.report(runs, scene=args.scene, world='sim', seed=args.seed,
-                           params_file=str(p), through='in-process pipeline (lockstep)')
-    rep['wall_s'] = time.time() - t0
-    print(json.dumps(rep, indent=2))
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps({'report': rep, 'runs': runs}, indent=1))
-    if args.plot:
-        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-        sweep_sim.plot_success_map(runs, args.plot, f'rendered sweep, {args.scene} scene, '
-                                   f'seed {args.seed}')
-    return 0
+    interrupted = False
+    try:
+        sweep_sim.run_sweep(jobs, max(1, min(args.workers, os.cpu_count() or 1)), done)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        pb.close()
+    runs.sort(key=lambda r: r['index'])
+    return _sweep_output(args, runs, len(jobs), t0, interrupted, world='sim',
+                         params_file=str(p), through='in-process pipeline (lockstep)')
 
 
 def add_synth_args(p: argparse.ArgumentParser) -> None:
@@ -248,6 +282,27 @@ def add_synth_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--plot')
     p.add_argument('--params', type=T.existing_path,
                    help='ROS 2 params YAML (default: the package config)')
+    add_give_up_arg(p)
+
+
+def add_give_up_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--give-up-s', type=T.positive_float, default=None,
+                   help='servo seconds without a valid model after which a run ends as '
+                   'no_model (none yet) or target_lost (default: controller.give_up_s of the '
+                   'params file)')
+
+
+def add_report_args(p: argparse.ArgumentParser) -> None:
+    """``-v`` / ``-q`` on a subcommand (kept if the subcommand declares them itself)."""
+    have = p._option_string_actions
+    if '--verbose' not in have and '-v' not in have:
+        p.add_argument('-v', '--verbose', action='count', default=0,
+                       help='debug messages too')
+    if '--quiet' not in have:
+        p.add_argument('-q', '--quiet', action='store_true',
+                       help='warnings and errors only, no progress bar')
+    if p.epilog is None:
+        p.epilog = EXIT_CODES_HELP + '; Ctrl-C once stops cleanly, twice at once'
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -270,12 +325,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--workers', type=T.positive_int, default=2)
     p.add_argument('--world', choices=('synthetic', 'sim'), default='synthetic',
                    help='synthetic points (paper section 7.1) or the rendered PyBullet world')
-    p.add_argument('--give-up-s', type=T.non_negative_float, default=None,
-                   help='sim: end a run after this many servo seconds without a valid model '
-                   '(default: controller.give_up_s of the params file; 0: never)')
     p.add_argument('--json')
     p.add_argument('--plot', help='sim: the success map (PNG)')
     p.add_argument('--params', type=T.existing_path)
+    add_give_up_arg(p)
     p.set_defaults(func=cmd_sweep)
     # subcommands that need ROS or the simulator live in tools/ and are optional here
     for mod in ('sim_run', 'bench', 'replay'):
@@ -285,16 +338,43 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         if hasattr(m, 'add_parser'):
             m.add_parser(sub)
+    for p in sub.choices.values():
+        add_report_args(p)
     return ap
+
+
+def write_interrupted(path: str, args: argparse.Namespace) -> None:
+    """The JSON of a command stopped before it wrote its own: what ran, and why it ended."""
+    out: dict = {'end_reason': 'interrupted', 'command': getattr(args, 'cmd', None)}
+    out.update(stopping.partial())
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(out, indent=1, default=str))
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    report.setup_logging(getattr(args, 'verbose', 0), getattr(args, 'quiet', False))
+    stopping.reset()
+    previous = stopping.install()
     try:
-        return int(args.func(args) or 0)
+        rc = int(args.func(args) or 0)
+        if rc == EXIT_INTERRUPTED:
+            stopping.exit_message()
+        return rc
     except ValueError as exc:
         print(f'twoview-servo: error: {exc}', file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        written = getattr(args, 'json', None)
+        if written:  # the commands that keep a partial run write it themselves
+            try:
+                write_interrupted(written, args)
+            except OSError as exc:
+                log.error(f'could not write {written}: {exc}')
+        stopping.exit_message()
+        return EXIT_INTERRUPTED
+    finally:
+        stopping.restore(previous)  # cli.main called in-process (tests) leaves no trace
 
 
 if __name__ == '__main__':

@@ -21,6 +21,7 @@ import numpy as np
 
 from .frames import wrap_angle
 from .geometry_types import TwoViewGeometry
+from .giveup import DEFAULT_GIVE_UP_S
 from .models import focal_evidence, pose_from_homography
 from .scale import PlaneScaleEstimator
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
@@ -92,7 +93,7 @@ class ControllerConfig:
     converge_h13_px: float = 2.0
     converge_h33: float = 0.002
     converge_hold_s: float = 2.0
-    give_up_s: float = 5.0
+    give_up_s: float = DEFAULT_GIVE_UP_S
 
     def __post_init__(self) -> None:
         errs = validate_controller_config(self)
@@ -103,14 +104,14 @@ class ControllerConfig:
 def validate_controller_config(c: ControllerConfig) -> list[str]:
     """Cross-field checks; returns the reasons a configuration is rejected (empty if fine)."""
     errs = []
-    for name in ('T2', 'k_c', 'k_t', 'k_13', 'k_33', 'rho', 'rho_min', 'blend_s',
+    for name in ('T2', 'k_c', 'k_t', 'k_13', 'k_33', 'rho', 'rho_min', 'blend_s', 'give_up_s',
                  'pose_gamma', 'pose_k', 'pose_h', 'pose_e0_m', 'pose_blend_s', 'focal_prior',
                  'converge_pose_m', 'converge_phi_deg', 'horizon_min_s',
                  'converge_h13_px', 'converge_h33'):
         v = getattr(c, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             errs.append(f'{name} must be a positive finite number, got {v!r}')
-    for name in ('T1', 'e_singular_px', 'converge_hold_s', 'give_up_s', 'epipolar_increment',
+    for name in ('T1', 'e_singular_px', 'converge_hold_s', 'epipolar_increment',
                  'psi_min_deg', 'pose_phi_epipoles_m', 'focal_band'):
         v = getattr(c, name)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):

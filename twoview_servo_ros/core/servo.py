@@ -11,7 +11,7 @@ import math
 from typing import Any, Optional
 
 from .geometry_types import TwoViewGeometry
-from .outcome import GiveUp
+from .giveup import GiveUp
 from .p3dx import VelocityLimits
 from .switching import ServoOutput, SwitchingController
 
@@ -77,7 +77,7 @@ class ServoLoop:
             self._t_start = g.stamp
         out = self.ctrl.step(g.stamp, g)
         v, w = (0.0, 0.0) if out.converged else (out.v, out.w)
-        lost = self._give_up.update(g.stamp - self._t_start, g.f_valid or g.h_valid)
+        lost = self._give_up.update(g.stamp - self._t_start, out.delta >= 0)
         if out.converged:
             self.end_reason = 'converged'
         elif lost:

@@ -17,7 +17,7 @@ from .controllers import ControllerConfig
 from .estimation import EstimatorConfig, TwoViewEstimator
 from .frames import Pose2D, unicycle_step
 from .metrics import RunResult, summarise
-from .outcome import GiveUp
+from .giveup import GiveUp
 from .p3dx import VelocityLimits, saturate
 from .switching import PolicyConfig, SwitchingController
 
@@ -96,7 +96,7 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
         if out.converged and cfg.stop_on_converged:
             reason = 'converged'
             break
-        lost = give_up.update(t, g.f_valid or g.h_valid)
+        lost = give_up.update(t, out.delta >= 0)
         if lost:
             reason = lost
             break

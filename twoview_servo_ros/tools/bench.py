@@ -79,6 +79,7 @@ import cProfile
 import dataclasses
 import fcntl
 import json
+import logging
 import math
 import os
 import pstats
@@ -92,7 +93,7 @@ import cv2
 import numpy as np
 
 from .. import cli_types as T
-from .. import layouts
+from .. import layouts, report, stopping
 from ..core import estimation, models
 from ..core.camera import PinholeCamera
 from ..core.estimation import EstimatorConfig, TwoViewEstimator
@@ -188,7 +189,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--load-warmup', type=T.non_negative_float, default=10.0,
                    help='seconds before the memory baseline of the load benchmark (default '
                    '10, at most a quarter of the run)')
-    p.add_argument('--quiet', action='store_true', help='no progress lines on stderr')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -217,14 +217,16 @@ def _finite_or_none(x: Any) -> Any:
 
 
 class Log:
+    """The bench's progress lines, through ``logging`` (``-q`` turns them off)."""
+
     def __init__(self, quiet: bool) -> None:
         self.quiet = quiet
         self.t0 = time.monotonic()
+        self.logger = logging.getLogger('twoview_servo_ros.bench')
 
     def __call__(self, msg: str) -> None:
         if not self.quiet:
-            sys.stderr.write(f'[bench {time.monotonic() - self.t0:6.1f} s] {msg}\n')
-            sys.stderr.flush()
+            self.logger.info(f'{time.monotonic() - self.t0:6.1f} s: {msg}')
 
 
 def pin(cpus: set[int]) -> None:
@@ -739,20 +741,24 @@ def run_pipelines(pipes: Sequence[Any], msgs: Sequence[Any], poses: Sequence[Pos
     per_frame = {p.name: np.full((repeats, len(msgs)), np.nan) for p in pipes}
     stages = {p.name: {s: np.full((repeats, len(msgs)), np.nan) for s in STAGES} for p in pipes}
     geoms: dict[str, list] = {p.name: [] for p in pipes}
-    for r in range(repeats):
-        for p in pipes:
-            p.reset()
-            ctrl = make_controller(configs, camera)
-            for k, msg in enumerate(msgs):
-                timer = Timer()
-                g, ms = process_frame(p, ctrl, msg, k / CAMERA_HZ, timer)
-                per_frame[p.name][r, k] = ms
-                for s in STAGES:
-                    stages[p.name][s][r, k] = timer.ms.get(s, 0.0)
-                if r == 0:
-                    geoms[p.name].append(g)
-            log(f'{p.name} pass {r + 1}/{repeats}: median '
-                f'{np.median(per_frame[p.name][r]):.1f} ms/frame')
+    with report.bar(repeats * len(pipes) * len(msgs), 'bench', unit='frame',
+                    quiet=log.quiet) as pb:
+        for r in range(repeats):
+            for p in pipes:
+                p.reset()
+                ctrl = make_controller(configs, camera)
+                pb.set_postfix_str(f'{p.name} pass {r + 1}/{repeats}')
+                for k, msg in enumerate(msgs):
+                    timer = Timer()
+                    g, ms = process_frame(p, ctrl, msg, k / CAMERA_HZ, timer)
+                    per_frame[p.name][r, k] = ms
+                    for s in STAGES:
+                        stages[p.name][s][r, k] = timer.ms.get(s, 0.0)
+                    if r == 0:
+                        geoms[p.name].append(g)
+                    pb.update()
+                log(f'{p.name} pass {r + 1}/{repeats}: median '
+                    f'{np.median(per_frame[p.name][r]):.1f} ms/frame')
     out = {}
     for p in pipes:
         frame_ms = np.median(per_frame[p.name], axis=0)
@@ -967,8 +973,8 @@ def start_nodes(params_file: str, camera: PinholeCamera, cpus: set[int],
                    '--params-file', params_file, '--log-level', 'warn']
             for k, v in values.items():
                 cmd += ['-p', f'{node}:{k}:={v}']
-            procs[mod] = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
-                                          stderr=subprocess.DEVNULL)
+            procs[mod] = stopping.register(subprocess.Popen(
+                cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     finally:
         os.sched_setaffinity(0, own)
     return procs
@@ -1454,6 +1460,7 @@ def _run(args: argparse.Namespace) -> int:
                 'common_frames_h': common_t['common_frames_h'],
             },
         }
+        stopping.keep_partial(results=results)  # what an interrupted bench's JSON keeps
         if args.profile:
             log('profiling')
             results['profile'] = {p.name: profile_pipeline(p, msgs, configs, camera)
@@ -1499,6 +1506,8 @@ def _run(args: argparse.Namespace) -> int:
                         args, params_file, camera, target, frames, ros_cpus, (ros_dur,), log,
                         lambda: compute_pass(ours, msgs, configs, camera))
             except (RuntimeError, OSError) as exc:  # keep the figures measured so far
+                if stopping.requested():  # a Ctrl-C that came out of rclpy as an error
+                    raise KeyboardInterrupt from exc
                 log(f'ROS measurements failed: {exc}')
                 results['ros'] = {'skipped': f'failed: {exc}'}
     if 'rates' in results.get('ros', {}):
@@ -1660,10 +1669,8 @@ def print_table(r: dict) -> None:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog='twoview-servo bench', description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(T.add_epilog(ap))
-    return run(ap.parse_args(argv))
+    from ..cli import main as cli_main
+    return cli_main(['bench', *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == '__main__':

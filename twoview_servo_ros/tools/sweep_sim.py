@@ -214,9 +214,13 @@ def plot_success_map(runs: list[dict], path: str, title: str = '') -> None:
 
 
 def _init_worker() -> None:
-    """A worker renders and matches on one core: no BLAS or OpenCV thread pools."""
+    """A worker renders and matches on one core (no BLAS or OpenCV thread pools) and ignores
+    SIGINT: the parent alone decides, and terminates the pool (``stopping``)."""
     import cv2
+
+    from ..stopping import ignore_in_worker
     cv2.setNumThreads(1)
+    ignore_in_worker()
 
 
 def run_sweep(jobs: list[RenderedRun], workers: int, on_done=None) -> list[dict]:
@@ -225,7 +229,8 @@ def run_sweep(jobs: list[RenderedRun], workers: int, on_done=None) -> list[dict]
     ``on_done(i, summary)`` is called as each run finishes (progress)."""
     out: list[Optional[dict]] = [None] * len(jobs)
     if workers <= 1:
-        _init_worker()
+        import cv2
+        cv2.setNumThreads(1)
         for i, job in enumerate(jobs):
             out[i] = run_rendered(job)
             if on_done:
