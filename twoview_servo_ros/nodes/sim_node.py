@@ -37,6 +37,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ..core.frames import Pose2D, paper_to_ros
+from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 from ..sim.world import CameraSpec, P3DXWorld
 from . import conversions as conv
 from .common import Diagnostics, declare_with_descriptor, latest_only_qos, run_node, steady_clock
@@ -76,6 +77,12 @@ class SimNode(Node):
                                           'wall seconds to wait for cmd_vel in lockstep',
                                           (0.001, 3600.0)))
         use_egl = bool(d('use_egl', False, 'render with the EGL plugin (GPU) if available'))
+        self.profile = get_profile(str(d(
+            'image_profile', 'clean', 'camera realism of the rendered frames: clean | '
+            'realistic | harsh (sim.image_profiles: noise, blur, JPEG, a lighting change '
+            'between the target capture and homing; noise seeded by seed and frame)')))
+        self.seed = seed
+        self.phase = 'homing'  # 'target' from go_to_target until reset_to_start
         if not (self.camera_rate_hz > 0 and math.isfinite(self.camera_rate_hz)):
             raise ValueError(f'camera_rate_hz must be positive, got {self.camera_rate_hz}')
         self.period = 1.0 / self.camera_rate_hz
@@ -130,7 +137,9 @@ class SimNode(Node):
         self.clock_pub.publish(Clock(clock=stamp))
         self._publish_odom(stamp)
         header = Header(frame_id=CAMERA_FRAME, stamp=stamp)
-        self.image_pub.publish(conv.array_to_image_msg(self.world.render(), 'rgb8', header))
+        rgb = apply_profile(self.world.render(), self.profile,
+                            frame_rng(self.seed, self.frames), self.phase)
+        self.image_pub.publish(conv.array_to_image_msg(rgb, 'rgb8', header))
         self.info_pub.publish(conv.camera_to_camera_info(self.camera, header))
         self.frames += 1
         self.awaiting = self.lockstep
@@ -175,9 +184,10 @@ class SimNode(Node):
             self._advance()
 
     # -- services ---------------------------------------------------------------------------
-    def _teleport(self, pose: Pose2D, what: str, response: Trigger.Response
+    def _teleport(self, pose: Pose2D, what: str, phase: str, response: Trigger.Response
                   ) -> Trigger.Response:
         self.world.reset(pose)
+        self.phase = phase
         self.cmd = (0.0, 0.0)
         self.hold = True
         response.success = True
@@ -188,11 +198,11 @@ class SimNode(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        return self._teleport(self.start_pose, 'reset to start', response)
+        return self._teleport(self.start_pose, 'reset to start', 'homing', response)
 
     def _on_target(self, request: Trigger.Request, response: Trigger.Response
                    ) -> Trigger.Response:
-        return self._teleport(Pose2D(0.0, 0.0, 0.0), 'at target', response)
+        return self._teleport(Pose2D(0.0, 0.0, 0.0), 'at target', 'target', response)
 
     def destroy_node(self) -> None:
         self.get_logger().info(f'{self.frames} frames, {self.cmd_count} cmd_vel, counters '

@@ -89,6 +89,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--fault-kill-matcher', nargs=2, type=float, metavar=('AT', 'DOWN'),
                    default=None, help='SIGKILL feature_matcher at servo time AT (simulated '
                    's) and start it again DOWN simulated s later, with the same target')
+    p.add_argument('--image-profile', choices=('clean', 'realistic', 'harsh'),
+                   default='clean', help='camera realism of the rendered frames '
+                   '(sim.image_profiles: noise, blur, JPEG, lighting change)')
     p.add_argument('--quiet', action='store_true', help='no progress lines')
 
 
@@ -122,7 +125,8 @@ def node_commands(args: argparse.Namespace, params_file: str) -> dict[str, list[
     sets = {
         'sim_node': {'lockstep': 'true', 'lockstep_timeout_s': float(args.lockstep_timeout),
                      'scene': args.scene, 'seed': int(args.seed), 'start_x': float(x),
-                     'start_z': float(z), 'start_phi_deg': float(phi)},
+                     'start_z': float(z), 'start_phi_deg': float(phi),
+                     'image_profile': getattr(args, 'image_profile', 'clean')},
         'matcher_node': {'use_sim_time': 'true'},
         'estimator_node': {'use_sim_time': 'true'},
         'controller_node': {'use_sim_time': 'true',
@@ -514,6 +518,7 @@ def run(args: argparse.Namespace) -> int:
             'loop_rate_hz': (n_frames - 1) / wall if n_frames > 1 and wall > 0 else 0.0,
             'latency_ms': {'median': float(np.median(lat)), 'p99': float(np.percentile(lat, 99))},
             'controller': args.controller, 'scene': args.scene, 'seed': int(args.seed),
+            'image_profile': getattr(args, 'image_profile', 'clean'),
             'frames': n_frames, 'wall_s': wall, 't_reset_sim_s': t_reset,
             'target_stamp_s': t_target_image,
             'params_file': params_file,
