@@ -11,12 +11,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .. import layouts
+from .. import compressed_image, layouts
 from ..core.camera import PinholeCamera
 from ..core.geometry_types import TwoViewGeometry
 from .io import typestore
 
 IMAGE = 'sensor_msgs/msg/Image'
+COMPRESSED_IMAGE = 'sensor_msgs/msg/CompressedImage'
 CAMERA_INFO = 'sensor_msgs/msg/CameraInfo'
 POINT_CLOUD2 = 'sensor_msgs/msg/PointCloud2'
 TWIST = 'geometry_msgs/msg/Twist'
@@ -58,6 +59,19 @@ def array_to_image_msg(arr: np.ndarray, encoding: str, stamp_ns: int = 0,
                      width=f['width'], encoding=f['encoding'],
                      is_bigendian=f['is_bigendian'], step=f['step'],
                      data=np.frombuffer(f['data'], np.uint8))
+
+
+def compressed_msg_to_array(msg: Any) -> tuple[np.ndarray, bool]:
+    """sensor_msgs/CompressedImage (JPEG, PNG) -> (uint8 image, is_rgb = False)."""
+    return compressed_image.decode(msg.format, msg.data)
+
+
+def array_to_compressed_msg(arr: np.ndarray, rgb: bool, stamp_ns: int = 0, frame_id: str = '',
+                            kind: str = 'jpeg', quality: int = 90) -> Any:
+    """uint8 image -> sensor_msgs/CompressedImage (``kind`` jpeg or png)."""
+    fmt, data = compressed_image.encode(arr, rgb, kind, quality)
+    return _t(COMPRESSED_IMAGE)(header=header(stamp_ns, frame_id), format=fmt,
+                                data=np.frombuffer(data, np.uint8))
 
 
 def camera_info_to_camera(msg: Any) -> PinholeCamera:

@@ -341,6 +341,12 @@ class HomographyController(_Tracker):
         v, w = self.Linv(m) @ self.nu(t, m)
         return float(v), float(w)
 
+    @property
+    def pose_estimate(self) -> Optional[tuple[float, float, float]]:
+        """The law's estimate of the robot pose (x, z, phi) in the target frame; None here:
+        Table 1's law keeps none."""
+        return None
+
 
 class PoseHomographyController(HomographyController):
     """The homography law as a posture stabiliser on the pose that H measures.
@@ -551,6 +557,11 @@ class PoseHomographyController(HomographyController):
         if self.traj is not None:
             self.nu(t, m)  # the Table 1 outputs and goals, reported on servo/state
         return float(pv + b * self.u_offset[0]), float(pw + b * self.u_offset[1])
+
+    @property
+    def pose_estimate(self) -> Optional[tuple[float, float, float]]:
+        """The observer's pose (x, z, phi) in the target frame (m, m, rad), None before H."""
+        return self._obs
 
     def at_goal(self, tau: float, m: Measurement) -> bool:
         """The observed pose (from the images) within the convergence tolerances; the pose

@@ -467,7 +467,8 @@ def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamer
     return TwoViewGeometry(stamp=stamp, n_matches=n, F=F, H=H, e_cx=e_cx, e_tx=e_tx,
                            f_inliers=f_in, h_inliers=h_in, f_residual_px=f_res,
                            h_residual_px=h_res, parallax_px=parallax, f_valid=f_valid,
-                           h_valid=h_valid, reason='; '.join(reasons))
+                           h_valid=h_valid, reason='; '.join(reasons),
+                           f_inlier_mask=np.asarray(fmask, bool).ravel(), h_inlier_mask=hmask)
 
 
 class TwoViewEstimator:

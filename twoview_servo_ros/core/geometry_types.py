@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -23,6 +24,9 @@ class TwoViewGeometry:
       ``h_residual_px`` (RMS transfer error of the H inliers), ``parallax_px`` (median transfer
       error under H of the F inliers that H rejects; 0 when H explains them all).
     - ``f_valid`` / ``h_valid`` and a short ``reason`` when one is not.
+    - ``f_inlier_mask``, ``h_inlier_mask`` (N,) bool over the input matches, for the debug
+      image; None when not computed. In-process only: the two_view/geometry layout does not
+      carry them (it carries the counts).
     """
 
     stamp: float
@@ -40,6 +44,8 @@ class TwoViewGeometry:
     f_valid: bool = False
     h_valid: bool = False
     reason: str = ''
+    f_inlier_mask: Optional[np.ndarray] = field(default=None, compare=False, repr=False)
+    h_inlier_mask: Optional[np.ndarray] = field(default=None, compare=False, repr=False)
 
     @property
     def h13(self) -> float:

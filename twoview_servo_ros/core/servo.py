@@ -62,6 +62,14 @@ class ServoLoop:
         self.ctrl.last_cmd = (0.0, 0.0)
         self.ctrl._t_prev = None
 
+    def pose_estimate(self) -> Optional[tuple[float, float, float]]:
+        """The controller's estimate of the robot pose (x, z, phi) in the target frame (paper
+        frame, m, m, rad), from the images only; None while it has none (before the start,
+        before a valid H, or with Table 1's law, which keeps no pose)."""
+        if not self.started:
+            return None
+        return self.ctrl.hom.pose_estimate
+
     def step(self, g: TwoViewGeometry) -> tuple[float, float, dict, Optional[ServoOutput]]:
         """(v, w, servo-state dict, controller output or None before the start)."""
         if not self.started:

@@ -25,12 +25,18 @@ Outputs: ``cmd_vel`` (Twist, or TwistStamped when ``use_stamped``) and ``servo/s
   CLOCK: the desired trajectories are functions of the image stamps, so the time spent
   without images is not replayed; the trajectories simply continue from the new stamp.
 - ``destroy_node`` publishes a zero velocity before the publishers go away.
+- ``servo/pose`` (geometry_msgs/PoseStamped): the controller's own estimate of the robot
+  pose, from the images only (the pose law's observer), in the frame ``target`` (REP 103 at
+  the target pose: X along the target camera's optical axis, Y to its left, yaw about Z),
+  stamped with the image stamp, one per frame that has an estimate. ``servo/goal``
+  (PoseStamped, latched): the goal, the origin of ``target``. In the simulator ``target``
+  coincides with ``odom`` (the target pose is odom's origin), so both show side by side.
 """
 from __future__ import annotations
 
 from typing import Any, Optional
 
-from geometry_msgs.msg import Twist, TwistStamped
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Float64MultiArray, Header
@@ -41,7 +47,7 @@ from ..core.p3dx import VelocityLimits
 from ..core.servo import ServoLoop
 from . import conversions as conv
 from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
-                     latest_only_qos, run_node, steady_clock)
+                     latest_only_qos, run_node, steady_clock, transient_local_qos)
 
 _LIMITS = VelocityLimits()
 
@@ -83,6 +89,10 @@ class ControllerNode(Node):
         self.cmd_pub = self.create_publisher(TwistStamped if self.use_stamped else Twist,
                                              'cmd_vel', 10)
         self.state_pub = self.create_publisher(Float64MultiArray, 'servo/state', 10)
+        self.pose_pub = self.create_publisher(PoseStamped, 'servo/pose', 10)
+        self.goal_pub = self.create_publisher(PoseStamped, 'servo/goal', transient_local_qos())
+        self.goal_pub.publish(conv.pose_to_msg((0.0, 0.0, 0.0),
+                                               Header(frame_id=conv.TARGET_FRAME)))
         self.create_subscription(Float64MultiArray, 'two_view/geometry', self._on_geometry,
                                  latest_only_qos())
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info,
@@ -190,6 +200,10 @@ class ControllerNode(Node):
             self.diag.set_state(Diagnostics.OK, 'servoing')
         self._publish_cmd(v, w, conv.sec_to_stamp(g.stamp))
         self._publish_state(state)
+        pose = self.loop.pose_estimate()
+        if pose is not None:
+            self.pose_pub.publish(conv.pose_to_msg(
+                pose, Header(frame_id=conv.TARGET_FRAME, stamp=conv.sec_to_stamp(g.stamp))))
 
     def _watchdog(self) -> None:
         if self.last_geometry_time is None:

@@ -12,12 +12,13 @@ from typing import Any, Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Twist, TwistStamped
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
 
-from .. import layouts
+from .. import compressed_image, layouts
 from ..core.camera import PinholeCamera
+from ..core.frames import Pose2D, paper_to_ros, ros_to_paper
 from ..core.geometry_types import TwoViewGeometry
 
 
@@ -52,6 +53,23 @@ def array_to_image_msg(arr: np.ndarray, encoding: str, header: Header | None = N
     msg = Image(height=f['height'], width=f['width'], encoding=f['encoding'],
                 is_bigendian=f['is_bigendian'], step=f['step'])
     msg.data = f['data']  # bytes take the generated setter's fast path
+    if header is not None:
+        msg.header = header
+    return msg
+
+
+def compressed_msg_to_array(msg: CompressedImage) -> tuple[np.ndarray, bool]:
+    """sensor_msgs/CompressedImage (JPEG, PNG) -> (uint8 image, is_rgb); ``ValueError`` as
+    ``compressed_image.decode``."""
+    return compressed_image.decode(msg.format, msg.data)
+
+
+def array_to_compressed_msg(arr: np.ndarray, rgb: bool, header: Header | None = None,
+                            kind: str = 'jpeg', quality: int = 90) -> CompressedImage:
+    """uint8 image -> sensor_msgs/CompressedImage (``kind`` jpeg or png)."""
+    fmt, data = compressed_image.encode(arr, rgb, kind, quality)
+    msg = CompressedImage(format=fmt)
+    msg.data = data
     if header is not None:
         msg.header = header
     return msg
@@ -180,3 +198,27 @@ def twist_from_msg(msg: Twist | TwistStamped) -> tuple[float, float]:
     """Twist or TwistStamped -> (v, w) = (linear.x, angular.z)."""
     t = msg.twist if isinstance(msg, TwistStamped) else msg
     return float(t.linear.x), float(t.angular.z)
+
+
+# ----------------------------------------------------------------------------------------------
+# Poses (servo/pose, servo/goal)
+
+TARGET_FRAME = 'target'  # REP 103 at the target pose: X along its optical axis, Y left, Z up
+
+
+def pose_to_msg(pose: Pose2D, header: Header) -> PoseStamped:
+    """A paper-frame pose (x, z, phi) -> PoseStamped in the ROS target frame
+    (``X = z``, ``Y = -x``, yaw = phi about Z; ``frames.paper_to_ros``)."""
+    X, Y, yaw = paper_to_ros(Pose2D(*pose))
+    msg = PoseStamped(header=header)
+    msg.pose.position.x, msg.pose.position.y = float(X), float(Y)
+    msg.pose.orientation.z = math.sin(yaw / 2.0)
+    msg.pose.orientation.w = math.cos(yaw / 2.0)
+    return msg
+
+
+def pose_from_msg(msg: PoseStamped) -> Pose2D:
+    """PoseStamped in the target frame -> paper-frame Pose2D (yaw from the quaternion)."""
+    q = msg.pose.orientation
+    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return ros_to_paper(msg.pose.position.x, msg.pose.position.y, yaw)

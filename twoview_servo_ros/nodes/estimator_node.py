@@ -9,21 +9,38 @@ then. Estimator settings are the ``estimator.*`` parameters of the params YAML.
 Every well-formed matches message yields one geometry message, valid or not (the reason is
 in the layout), so the controller always sees each frame; a malformed cloud is logged,
 counted and dropped.
+
+Debug image (``two_view/debug_image``, rgb8, current | target side by side, drawn by
+``core.debug_view``): only while it has a subscriber (checked at each frame) does the node
+subscribe ``camera/image_raw`` (``camera/image_raw/compressed`` with ``image_transport:
+compressed``, as the matcher), ``target/image`` (latched: the matcher republishes the target
+it was taught) and ``servo/state`` (delta, phase), and it draws at most
+``debug_image_max_hz`` frames a second of image time (0: never). With no subscriber those
+subscriptions are destroyed again, so the debug image costs nothing.
 """
 from __future__ import annotations
 
 from typing import Optional
 
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import Float64MultiArray
 
+from .. import layouts
 from ..core import params
 from ..core.camera import PinholeCamera
+from ..core.debug_view import draw_debug_image
 from ..core.estimation import TwoViewEstimator
 from . import conversions as conv
 from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
-                     run_node)
+                     run_node, transient_local_qos)
+
+DEBUG_IMAGES_KEPT = 4  # current images kept to pair with their matches (by stamp)
+
+
+def _ns(stamp) -> int:
+    return layouts.stamp_to_ns(stamp.sec, stamp.nanosec)
+
 
 _DEFAULT_CAMERA = PinholeCamera()
 
@@ -48,7 +65,17 @@ class EstimatorNode(Node):
         self.params = SectionParams(self, ['estimator'], on_change=self._on_params)
         self.camera = declare_camera_params(self)
         self.camera_from_info = False
+        self.debug_max_hz = float(declare_with_descriptor(
+            self, 'debug_image_max_hz', 5.0, 'most two_view/debug_image frames per second of '
+            'image time, drawn only while subscribed (0: never)', (0.0, 1000.0)))
+        self.debug_transport = declare_with_descriptor(
+            self, 'image_transport', 'raw', 'the debug image\'s camera input: raw '
+            '(camera/image_raw) or compressed (camera/image_raw/compressed), as the matcher')
+        if self.debug_transport not in ('raw', 'compressed'):
+            raise ValueError(f'image_transport must be raw or compressed, '
+                             f'got {self.debug_transport!r}')
         self.diag = Diagnostics(self)
+        self.debug = DebugView(self)
         self.estimator = TwoViewEstimator(self.camera, self.params.configs()['estimator'])
         self.pub = self.create_publisher(Float64MultiArray, 'two_view/geometry',
                                          latest_only_qos())
@@ -84,6 +111,87 @@ class EstimatorNode(Node):
                             f'({"ok" if g.f_valid else "invalid"}), H {g.h_inliers} '
                             f'({"ok" if g.h_valid else "invalid"}) {g.reason}')
         self.pub.publish(conv.geometry_to_msg(g, stamp=msg.header.stamp))
+        self.debug.frame(msg.header, cur, tgt, g)
+
+
+class DebugView:
+    """The estimator's ``two_view/debug_image``: subscribed inputs only while it is watched."""
+
+    def __init__(self, node: EstimatorNode) -> None:
+        self.node = node
+        self.pub = node.create_publisher(Image, 'two_view/debug_image', latest_only_qos())
+        self.subs: list = []
+        self.images: dict[int, Image] = {}
+        self.target: Optional[Image] = None
+        self.state: Optional[dict] = None
+        self.last_stamp = -float('inf')
+        self.drawn = 0
+
+    @property
+    def watched(self) -> bool:
+        return self.node.debug_max_hz > 0 and self.pub.get_subscription_count() > 0
+
+    def _follow(self, on: bool) -> None:
+        n = self.node
+        if on and not self.subs:
+            compressed = n.debug_transport == 'compressed'
+            self.subs = [
+                n.create_subscription(CompressedImage if compressed else Image,
+                                      'camera/image_raw/compressed' if compressed
+                                      else 'camera/image_raw', self._on_image,
+                                      latest_only_qos()),
+                n.create_subscription(Image, 'target/image', self._on_target,
+                                      transient_local_qos()),
+                n.create_subscription(Float64MultiArray, 'servo/state', self._on_state,
+                                      latest_only_qos())]
+        elif not on and self.subs:
+            for sub in self.subs:
+                n.destroy_subscription(sub)
+            self.subs, self.images, self.target, self.state = [], {}, None, None
+
+    def _on_image(self, msg: Image | CompressedImage) -> None:
+        self.images[_ns(msg.header.stamp)] = msg
+        while len(self.images) > DEBUG_IMAGES_KEPT:
+            del self.images[min(self.images)]
+
+    def _on_target(self, msg: Image) -> None:
+        self.target = msg
+
+    def _on_state(self, msg: Float64MultiArray) -> None:
+        self.state = self.node.diag.decode(conv.state_from_msg, msg, 'servo_state')
+
+    def frame(self, header, cur, tgt, g) -> None:
+        """Draw the frame of ``header`` if watched, due, and its images are here."""
+        watched = self.watched
+        self._follow(watched)
+        if not watched:
+            return
+        t = conv.stamp_to_sec(header.stamp)
+        if t - self.last_stamp < 1.0 / self.node.debug_max_hz and t >= self.last_stamp:
+            return
+        img = self.images.get(_ns(header.stamp))
+        if img is None or self.target is None:
+            return
+        d = self.node.diag
+        if isinstance(img, CompressedImage):
+            current = d.decode(conv.compressed_msg_to_array, img, 'debug_images')
+        else:
+            current = d.decode(conv.image_msg_to_array, img, 'debug_images')
+            current = None if current is None else layouts.matcher_input(current, img.encoding)
+        target = d.decode(conv.image_msg_to_array, self.target, 'debug_targets')
+        if current is None or target is None:
+            return
+        cur_img, rgb = current
+        tgt_img, tgt_rgb = layouts.matcher_input(target, self.target.encoding)
+        if tgt_rgb != rgb and tgt_img.ndim == 3:
+            tgt_img = tgt_img[..., ::-1]
+        st = self.state or {}
+        out = draw_debug_image(cur_img, tgt_img, cur, tgt, g, self.node.camera,
+                               int(st.get('delta', -1)), str(st.get('phase', '')), rgb)
+        self.pub.publish(conv.array_to_image_msg(out, 'rgb8', header))
+        self.last_stamp = t
+        self.drawn += 1
+        d.set_value('debug_images', self.drawn)
 
 
 def main(args: Optional[list[str]] = None) -> int:

@@ -4,13 +4,19 @@ The target ("teach by showing") comes from, in order of precedence over time (th
 wins): the ``target_image_path`` parameter (read once at start with cv2.imread), the
 transient-local ``target/image`` topic, or the ``capture_target`` service (std_srvs/Trigger),
 which takes the newest current image as the target. The target's features are computed once.
+A target taught by the file or the service is republished on the latched ``target/image``
+(its own echo is ignored), so a recorder, the debug image and a restarted matcher see it.
 
-Topics: subscribes ``camera/image_raw`` (drop-oldest, depth 1) and ``target/image``; publishes
+Topics: subscribes ``camera/image_raw`` (drop-oldest, depth 1) and ``target/image``, or with
+``image_transport: compressed`` their image_transport twins ``camera/image_raw/compressed``
+and ``target/image/compressed`` (sensor_msgs/CompressedImage, JPEG or PNG); publishes
 ``two_view/matches`` (PointCloud2, header = the source image's header). A bad image (unknown
-encoding, empty, step mismatch) is logged (throttled), counted in diagnostics and produces
-nothing. Without a target an EMPTY cloud is published for each image, with a warning and the
-diagnostics state saying so: "this frame was seen, nothing matched", which also keeps a
-lockstep simulation moving while the target is being taught.
+encoding, empty, step mismatch; JPEG/PNG data that do not decode) is logged (throttled),
+counted in diagnostics and produces nothing (the controller's watchdog then stops the robot).
+The raw ``target/image`` is subscribed in both modes. Without a target an EMPTY cloud is
+published for each image, with a warning and the diagnostics state saying so: "this frame
+was seen, nothing matched", which also keeps a lockstep simulation moving while the target
+is being taught.
 """
 from __future__ import annotations
 
@@ -19,7 +25,8 @@ from typing import Optional
 import cv2
 import numpy as np
 from rclpy.node import Node
-from sensor_msgs.msg import Image, PointCloud2
+from sensor_msgs.msg import CompressedImage, Image, PointCloud2
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from .. import layouts
@@ -28,6 +35,8 @@ from ..core.features import FeatureMatcher
 from . import conversions as conv
 from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
                      latest_only_qos, run_node, transient_local_qos)
+
+TRANSPORTS = ('raw', 'compressed')
 
 
 class MatcherNode(Node):
@@ -41,14 +50,30 @@ class MatcherNode(Node):
         best_effort = declare_with_descriptor(
             self, 'best_effort_input', False,
             'subscribe camera/image_raw best-effort (to match a best-effort camera driver)')
+        self.transport = declare_with_descriptor(
+            self, 'image_transport', 'raw', 'raw: sensor_msgs/Image on camera/image_raw and '
+            'target/image; compressed: sensor_msgs/CompressedImage (JPEG, PNG) on '
+            'camera/image_raw/compressed and target/image/compressed')
+        if self.transport not in TRANSPORTS:
+            raise ValueError(f'image_transport must be one of {TRANSPORTS}, '
+                             f'got {self.transport!r}')
         self.diag = Diagnostics(self)
         self.matcher = FeatureMatcher(self.params.configs()['matcher'])
         self._target_image: Optional[tuple[np.ndarray, bool]] = None
         self.target_stamp: Optional[float] = None
         self.last_image: Optional[tuple[np.ndarray, bool, float]] = None
         self.pub = self.create_publisher(PointCloud2, 'two_view/matches', latest_only_qos())
-        self.create_subscription(Image, 'camera/image_raw', self._on_image,
-                                 latest_only_qos(best_effort))
+        self.target_pub = self.create_publisher(Image, 'target/image', transient_local_qos())
+        self._echoes: set[tuple[int, int, int, int]] = set()  # the targets we published
+        if self.transport == 'compressed':
+            self.create_subscription(CompressedImage, 'camera/image_raw/compressed',
+                                     self._on_compressed, latest_only_qos(best_effort))
+            self.create_subscription(CompressedImage, 'target/image/compressed',
+                                     self._on_compressed_target, transient_local_qos())
+        else:
+            self.create_subscription(Image, 'camera/image_raw', self._on_image,
+                                     latest_only_qos(best_effort))
+        # the raw target topic in both modes: the republished target of a restart comes here
         self.create_subscription(Image, 'target/image', self._on_target_image,
                                  transient_local_qos())
         self.create_service(Trigger, 'capture_target', self._on_capture)
@@ -67,7 +92,17 @@ class MatcherNode(Node):
         self.diag.set_value('target_source', source)
         self.diag.set_state(Diagnostics.OK, f'target from {source}: {n} features')
         self.get_logger().info(f'target from {source}: {n} features')
+        if not source.startswith('topic'):
+            self._publish_target(image, rgb, stamp)
         return n
+
+    def _publish_target(self, image: np.ndarray, rgb: bool, stamp: Optional[float]) -> None:
+        enc = 'mono8' if image.ndim == 2 else ('rgb8' if rgb else 'bgr8')
+        header = Header(frame_id='target')
+        header.stamp = conv.sec_to_stamp(stamp if stamp is not None else 0.0)
+        msg = conv.array_to_image_msg(image, enc, header)
+        self._echoes.add((header.stamp.sec, header.stamp.nanosec, msg.width, msg.height))
+        self.target_pub.publish(msg)
 
     def _load_target_file(self, path: str) -> None:
         img = cv2.imread(path, cv2.IMREAD_COLOR)
@@ -86,12 +121,22 @@ class MatcherNode(Node):
         return None if arr is None else layouts.matcher_input(arr, msg.encoding)
 
     def _on_target_image(self, msg: Image) -> None:
-        dec = self._decode(msg, 'target_images')
+        if (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.width,
+                msg.height) in self._echoes:
+            return  # our own republished target
+        self._take_target(self._decode(msg, 'target_images'), msg.header)
+
+    def _on_compressed_target(self, msg: CompressedImage) -> None:
+        self._take_target(self.diag.decode(conv.compressed_msg_to_array, msg,
+                                           'target_images'), msg.header, 'compressed ')
+
+    def _take_target(self, dec: Optional[tuple[np.ndarray, bool]], header: Header,
+                     kind: str = '') -> None:
         if dec is None:
             return
         try:
-            self._set_target(dec[0], dec[1], 'topic target/image',
-                             conv.stamp_to_sec(msg.header.stamp))
+            self._set_target(dec[0], dec[1], f'topic {kind}target/image',
+                             conv.stamp_to_sec(header.stamp))
         except ValueError as exc:
             self.diag.count('target_rejected')
             self.get_logger().error(f'target image rejected: {exc}')
@@ -120,11 +165,16 @@ class MatcherNode(Node):
 
     # -- current images -------------------------------------------------------------------
     def _on_image(self, msg: Image) -> None:
-        dec = self._decode(msg, 'images')
+        self._match(self._decode(msg, 'images'), msg.header)
+
+    def _on_compressed(self, msg: CompressedImage) -> None:
+        self._match(self.diag.decode(conv.compressed_msg_to_array, msg, 'images'), msg.header)
+
+    def _match(self, dec: Optional[tuple[np.ndarray, bool]], header: Header) -> None:
         if dec is None:
             return
         img, rgb = dec
-        self.last_image = (img, rgb, conv.stamp_to_sec(msg.header.stamp))
+        self.last_image = (img, rgb, conv.stamp_to_sec(header.stamp))
         self.diag.count('images')
         if not self.matcher.has_target:
             self.diag.count('images_without_target')
@@ -132,7 +182,7 @@ class MatcherNode(Node):
                                    'capture_target): publishing empty matches',
                                    throttle_duration_sec=LOG_THROTTLE_S)
             z = np.zeros((0, 2), np.float32)
-            self.pub.publish(conv.matches_to_msg(msg.header, z, z))
+            self.pub.publish(conv.matches_to_msg(header, z, z))
             return
         try:
             m = self.matcher.match(img, rgb)
@@ -142,7 +192,7 @@ class MatcherNode(Node):
                                     throttle_duration_sec=LOG_THROTTLE_S)
             return
         self.diag.set_value('last_matches', len(m))
-        self.pub.publish(conv.matches_to_msg(msg.header, m.current_px, m.target_px, m.score))
+        self.pub.publish(conv.matches_to_msg(header, m.current_px, m.target_px, m.score))
 
 
 def main(args: Optional[list[str]] = None) -> int:

@@ -69,6 +69,7 @@ from ..core.servo import ServoLoop
 IMAGE = '/camera/image_raw'
 CAMERA_INFO = '/camera/camera_info'
 TARGET = '/target/image'
+COMPRESSED = '/compressed'  # image_transport's suffix: IMAGE + COMPRESSED, TARGET + COMPRESSED
 CMD_VEL = '/cmd_vel'
 STATE = '/servo/state'
 GEOMETRY = '/two_view/geometry'
@@ -83,7 +84,11 @@ RECORD_TOPICS = ('camera/image_raw:sensor_msgs/msg/Image',
                  'servo/state:std_msgs/msg/Float64MultiArray',
                  'two_view/geometry:std_msgs/msg/Float64MultiArray',
                  'odom:nav_msgs/msg/Odometry',
-                 '/clock:rosgraph_msgs/msg/Clock')
+                 '/clock:rosgraph_msgs/msg/Clock',
+                 'target/image:sensor_msgs/msg/Image',
+                 'two_view/debug_image:sensor_msgs/msg/Image',
+                 'servo/pose:geometry_msgs/msg/PoseStamped',
+                 'servo/goal:geometry_msgs/msg/PoseStamped')
 
 
 class ReplayError(Exception):
@@ -95,7 +100,10 @@ class ReplayError(Exception):
 
 
 def decode_image(msg: Any) -> tuple[np.ndarray, bool]:
-    """Decode a bag's sensor_msgs/Image -> (uint8 image, rgb channel order)."""
+    """Decode a bag's sensor_msgs/Image or CompressedImage (JPEG, PNG) -> (uint8 image, rgb
+    channel order)."""
+    if hasattr(msg, 'format'):  # CompressedImage: format + data
+        return M.compressed_msg_to_array(msg)
     return layouts.matcher_input(M.image_msg_to_array(msg), msg.encoding)
 
 
@@ -125,10 +133,13 @@ def load_node_configs(params_path: Optional[str]) -> tuple[dict, VelocityLimits]
 
 
 def topic_of(reader: BagReader, name: str) -> Optional[str]:
-    """Return the bag's topic for ``name`` ('/x' or 'x'), None when absent."""
-    for t in (name, name.lstrip('/'), '/' + name.lstrip('/')):
-        if t in reader.topics:
-            return t
+    """Return the bag's topic for ``name`` ('/x' or 'x'), None when absent. For the image
+    topics (IMAGE, TARGET) the raw topic, else its ``/compressed`` twin."""
+    names = [name] + ([name + COMPRESSED] if name in (IMAGE, TARGET) else [])
+    for n in names:
+        for t in (n, n.lstrip('/'), '/' + n.lstrip('/')):
+            if t in reader.topics:
+                return t
     return None
 
 
