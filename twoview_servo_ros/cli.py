@@ -244,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--params')
     p.set_defaults(func=cmd_sweep)
     # subcommands that need ROS or the simulator live in tools/ and are optional here
-    for mod in ('sim_run', 'bench', 'replay'):
+    for mod in ('sim_run', 'bench', 'replay', 'video'):
         try:
             m = importlib.import_module(f'.tools.{mod}', __package__)
         except ImportError:
