@@ -87,17 +87,20 @@ def draw_debug_image(current: np.ndarray, target: np.ndarray, current_px: np.nda
     n = min(len(cp), len(tp))
     fm = _mask(None if g is None else g.f_inlier_mask, n)
     hm = _mask(None if g is None else g.h_inlier_mask, n)
-    roles = np.where(fm & hm, 'both', np.where(hm, 'h', np.where(fm, 'f', 'outlier')))
-    # outliers first, so the inliers are drawn on top
+    roles = {'both': fm & hm, 'h': hm & ~fm, 'f': fm & ~hm, 'outlier': ~(fm | hm)}
+    ci = np.rint(cp[:n]).astype(np.int32)
+    ti = np.rint(tp[:n]).astype(np.int32)
+    # outliers first, so the inliers are drawn on top; one polylines call per role (the
+    # per-match Python loop and anti-aliased lines cost ~50 ms a frame with 400 matches)
     for role in ('outlier', 'f', 'h', 'both'):
+        sel = roles[role]
+        if not sel.any():
+            continue
         col = COLOURS[role]
-        for i in np.flatnonzero(roles == role):
-            a = (int(round(cp[i, 0])), int(round(cp[i, 1])))
-            b = (int(round(tp[i, 0])), int(round(tp[i, 1])))
-            if role != 'outlier':
-                cv2.line(canvas, a, b, col, 1, cv2.LINE_AA)
-            cv2.circle(canvas, a, 3, col, -1)
-            cv2.circle(canvas, b, 3, col, -1)
+        if role != 'outlier':
+            cv2.polylines(canvas, list(np.stack([ci[sel], ti[sel]], axis=1)), False, col, 1)
+        for x, y in np.concatenate([ci[sel], ti[sel]]).tolist():
+            cv2.circle(canvas, (x, y), 3, col, -1)
     if g is not None:
         y = int(round(min(max(camera.cy, 0.0), h - 1.0)))
         _epipole(canvas, 0, w, camera.cx + g.e_cx, y)
