@@ -49,3 +49,24 @@ def test_bad_input_is_rejected():
     with pytest.raises(ValueError, match='uint8'):
         apply_profile(np.zeros((4, 4, 3), np.float32), 'harsh', frame_rng(0, 0))
     assert set(PROFILES) == {'clean', 'realistic', 'harsh'}
+
+
+def test_rendered_frames_per_seed_and_features_survive_realistic():
+    """Two worlds of one seed give the same profiled frame; the realistic target capture and
+    a homing frame from 1 m back still match (the profile degrades, it does not blind)."""
+    from twoview_servo_ros.core.features import FeatureMatcher
+    from twoview_servo_ros.core.frames import Pose2D
+    from twoview_servo_ros.sim.world import P3DXWorld
+    a, b = P3DXWorld('mixed', seed=0), P3DXWorld('mixed', seed=0)
+    try:
+        fa = [apply_profile(w.render(), 'realistic', frame_rng(0, 5), 'homing') for w in (a, b)]
+        assert np.array_equal(fa[0], fa[1])
+        target = apply_profile(a.render(), 'realistic', frame_rng(0, 1), 'target')
+        a.reset(Pose2D(0.2, -1.0, 0.0))
+        homing = apply_profile(a.render(), 'realistic', frame_rng(0, 2), 'homing')
+        fm = FeatureMatcher()
+        fm.set_target(target, True)
+        assert len(fm.match(homing, True)) >= 30
+    finally:
+        a.close()
+        b.close()
