@@ -113,6 +113,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='simulated seconds in a row without a valid model after which the '
                    'run ends as no_model (none found yet) or target_lost, exit 3 (default: '
                    'controller.give_up_s of the params file, which the controller obeys too)')
+    p.add_argument('--image-profile', choices=('clean', 'realistic', 'harsh'),
+                   default='clean', help='camera realism of the rendered frames '
+                   '(sim.image_profiles: noise, blur, JPEG, lighting change)')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -145,7 +148,8 @@ def node_commands(args: argparse.Namespace, params_file: str) -> dict[str, list[
     sets = {
         'sim_node': {'lockstep': 'true', 'lockstep_timeout_s': float(args.lockstep_timeout),
                      'scene': args.scene, 'seed': int(args.seed), 'start_x': float(x),
-                     'start_z': float(z), 'start_phi_deg': float(phi)},
+                     'start_z': float(z), 'start_phi_deg': float(phi),
+                     'image_profile': getattr(args, 'image_profile', 'clean')},
         'matcher_node': {'use_sim_time': 'true'},
         'estimator_node': {'use_sim_time': 'true'},
         'controller_node': {'use_sim_time': 'true',
@@ -574,6 +578,7 @@ def _run(args: argparse.Namespace) -> int:
     reason = 'error'
     error = ''
     extra: dict[str, Any] = {'controller': args.controller, 'scene': args.scene,
+                             'image_profile': getattr(args, 'image_profile', 'clean'),
                              'seed': int(args.seed), 'params_file': params_file,
                              'give_up_s': giveup.give_up_s}
     states: list[dict] = []
