@@ -16,6 +16,7 @@ from typing import Any, Iterable, Iterator, Optional
 import cv2
 import numpy as np
 
+from .. import cli_types as T
 from ..bag import BagError, BagReader
 from ..bag import messages as M
 from .replay import decode_image, topic_of
@@ -106,11 +107,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument('bag', help='rosbag2 directory (from `sim --record DIR`)')
     p.add_argument('out', help='output .mp4 or .gif')
     p.add_argument('--topic', default=DEBUG_IMAGE, help='image topic (Image or CompressedImage)')
-    p.add_argument('--fps', type=float, default=None, help='playback frames per second')
-    p.add_argument('--speed', type=float, default=4.0,
+    p.add_argument('--fps', type=T.positive_float, default=None, help='playback frames per second')
+    p.add_argument('--speed', type=T.positive_float, default=4.0,
                    help='playback speed-up over the recorded rate when --fps is not given')
-    p.add_argument('--scale', type=float, default=0.5, help='frame scale factor')
-    p.add_argument('--every', type=int, default=1, help='keep every n-th frame')
+    p.add_argument('--scale', type=T.positive_float, default=0.5, help='frame scale factor')
+    p.add_argument('--every', type=T.positive_int, default=1, help='keep every n-th frame')
 
     def run(args: argparse.Namespace) -> int:
         try:
