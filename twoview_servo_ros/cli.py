@@ -17,7 +17,7 @@ import numpy as np
 from . import one_blas_thread
 from .core.frames import Pose2D
 from .core.metrics import success
-from .core.params import configs_from_flat, default_params_path, load_params_file
+from .core.params import node_configs
 
 PAPER_STARTS = ((-2.0, -10.0, -20.0), (-8.0, -20.0, -10.0), (5.0, -15.0, 5.0))
 REAL_START = (1.0, -3.0, 0.0)
@@ -25,9 +25,12 @@ CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homogra
 
 
 def load_configs(path: Optional[str]) -> dict:
-    p = path or default_params_path()
-    flat = load_params_file(p) if p else {}
-    return configs_from_flat(flat)
+    """The section configs of the package defaults with ``path`` (an overlay) on top.
+
+    Strict: an unknown section, node or key, or a wrong type, is a ``ParamsError`` (a
+    ValueError: exit 2) naming it and the nearest valid name.
+    """
+    return node_configs(path)[0]
 
 
 def progress(i: int, n: int, label: str = '') -> None:

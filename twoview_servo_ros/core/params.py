@@ -1,56 +1,50 @@
-"""Parameters: one source of truth for the nodes and the non-ROS tools.
+"""Parameters: one schema and one strict loader for the nodes and the non-ROS tools.
 
-The params YAML under config/ is a ROS 2 params file (``/**: ros__parameters: {...}``). Its
-sections map onto the core's config dataclasses by field name: ``controller.*`` ->
-:class:`ControllerConfig`, ``policy.*`` -> :class:`PolicyConfig`, ``estimator.*`` ->
-:class:`EstimatorConfig`, ``matcher.*`` -> :class:`MatcherConfig`. The nodes declare exactly
-these names (with the ranges below), and `twoview-servo synth/sweep/replay` read the same file,
-so a value tuned in the synthetic loop carries over unchanged.
+The params YAML under config/ is a ROS 2 params file (``/**: ros__parameters: {...}`` and
+node sections ``/<node>: ros__parameters: {...}``). Its sections map onto the core's config
+dataclasses by field name: ``controller.*`` -> :class:`ControllerConfig`, ``policy.*`` ->
+:class:`PolicyConfig`, ``estimator.*`` -> :class:`EstimatorConfig`, ``matcher.*`` ->
+:class:`MatcherConfig`. :data:`NODES` says which node declares which sections and which
+node-level parameters (``camera.*``, ``limits.*``, ...), so a file can be checked here
+without rclpy.
+
+Strict: an unknown node section, key or section (``controler:``, ``ros_parameters:``,
+``controller.k_cc``) or a value of the wrong type (``T1: "forty"``, ``k_c: true``,
+``T1: 40`` for a float, which rclpy would refuse too) raises :class:`ParamsError` naming it
+and the nearest valid name. Ranges are :data:`ranges.RANGES`.
+
+Overlays: :func:`load_node_params` reads the package defaults file first and then the
+given files on top, with ROS 2's precedence (a node's own section beats ``/**`` whatever
+the file; a later file beats an earlier one), so a file holds only what it changes.
 """
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
+import re
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Optional, Sequence
 
 import yaml
 
+from .camera import PinholeCamera
 from .controllers import ControllerConfig
 from .estimation import EstimatorConfig
+from .p3dx import VelocityLimits
+from .ranges import RANGES
 from .switching import PolicyConfig
 
-# (lo, hi) ranges for numeric fields; rclpy enforces them through ParameterDescriptor.
-RANGES: dict[str, tuple[float, float]] = {
-    'controller.T1': (0.0, 1000.0), 'controller.T2': (0.1, 2000.0),
-    'controller.k_c': (1e-3, 10.0), 'controller.k_t': (1e-3, 10.0),
-    'controller.k_13': (1e-3, 10.0), 'controller.k_33': (1e-3, 10.0),
-    'controller.rho': (0.01, 1000.0), 'controller.d_over_nz': (-1000.0, -0.01),
-    'controller.epipolar_increment': (0.0, 1.0), 'controller.h13_T1_ratio': (-10.0, 10.0),
-    'controller.h13_psi_gain': (1.01, 10.0), 'controller.psi_min_deg': (0.0, 45.0),
-    'controller.psi_filter': (0.01, 1.0), 'controller.blend_s': (0.01, 100.0),
-    'controller.horizon_min_s': (0.1, 1000.0), 'controller.e_singular_px': (0.0, 100.0),
-    'controller.output_filter': (0.01, 1.0), 'controller.rho_min': (0.01, 100.0),
-    'controller.pose_gamma': (1e-3, 5.0), 'controller.pose_k': (1e-3, 10.0),
-    'controller.pose_h': (1e-3, 10.0), 'controller.pose_e0_m': (1e-3, 10.0),
-    'controller.pose_blend_s': (0.01, 100.0), 'controller.pose_filter_xz': (0.01, 1.0),
-    'controller.pose_filter_phi': (0.01, 1.0), 'controller.focal_prior': (1e-6, 1e6),
-    'controller.pose_phi_epipoles_m': (0.0, 100.0), 'controller.focal_band': (0.0, 1.0),
-    'controller.converge_pose_m': (1e-4, 10.0),
-    'controller.converge_phi_deg': (1e-3, 45.0),
-    'controller.converge_h13_px': (1e-3, 100.0), 'controller.converge_h33': (1e-5, 1.0),
-    'controller.converge_hold_s': (0.0, 60.0),
-    'policy.inlier_margin': (0.0, 10.0), 'policy.parallax_px': (0.0, 1000.0),
-    'policy.epipole_jump_px': (0.0, 1e5), 'policy.min_dwell_s': (0.0, 100.0),
-    'policy.final_homography_s': (-1.0, 1e4), 'policy.final_fraction': (0.0, 1.0),
-    'estimator.f_threshold_px': (0.01, 100.0), 'estimator.h_threshold_px': (0.01, 100.0),
-    'estimator.confidence': (0.5, 0.999999), 'estimator.max_iters': (1, 100000),
-    'estimator.min_matches': (8, 100000), 'estimator.min_inliers': (4, 100000),
-    'estimator.planar_ratio': (0.01, 1.0), 'estimator.h_prior_keep': (0.0, 1.0),
-    'estimator.seed': (0, 2**31 - 1),
-}
+__all__ = ['RANGES', 'NODES', 'ParamsError', 'load_params_file', 'load_node_params',
+           'node_configs', 'configs_from_flat', 'validate_flat', 'build']
 
 PARAMS_FILE = 'twoview_servo.yaml'
+WILDCARD = '/**'
+ROS_PARAMETERS = 'ros__parameters'
+
+
+class ParamsError(ValueError):
+    """A params file or value that does not fit the schema (the message names it)."""
 
 
 def config_path(name: str) -> Path | None:
@@ -86,6 +80,50 @@ def _register_matcher() -> None:
 _register_matcher()
 
 
+# ----------------------------------------------------------------------------------------------
+# The nodes: which sections each declares, and its own parameters (default, closed range).
+
+_CAM = PinholeCamera()
+_LIM = VelocityLimits()
+_STRINGS = ['']  # a string array (rclpy infers STRING_ARRAY from a list of str)
+
+#: Parameters rclpy declares on every node by itself.
+ROS_AUTOMATIC = {'use_sim_time': (False, None), 'start_type_description_service': (True, None)}
+
+#: node name -> (sections of core configs, {own parameter: (default, range or None)})
+NODES: dict[str, tuple[tuple[str, ...], dict[str, tuple[Any, Optional[tuple]]]]] = {
+    'feature_matcher': (('matcher',), {
+        'target_image_path': ('', None), 'best_effort_input': (False, None)}),
+    'model_estimator': (('estimator',), {
+        f'camera.{k}': (getattr(_CAM, k), None)
+        for k in ('alpha_x', 'alpha_y', 'cx', 'cy', 'width', 'height')}),
+    'switching_controller': (('controller', 'policy'), {
+        'camera.alpha_x': (500.0, (1.0, 1e5)), 'use_stamped': (False, None),
+        'autostart': (False, None), 'watchdog_timeout_s': (0.5, (0.01, 60.0)),
+        **{f'limits.{k}': (float(getattr(_LIM, k)), (1e-3, 100.0))
+           for k in ('v_max', 'w_max', 'a_max', 'alpha_max')}}),
+    'p3dx_sim': ((), {
+        'scene': ('mixed', None), 'seed': (0, (0, 2**31 - 1)),
+        'camera_rate_hz': (10.0, (0.1, 1000.0)), 'physics_hz': (240.0, (10.0, 10000.0)),
+        'camera.width': (640, (16, 4096)), 'camera.height': (480, (16, 4096)),
+        'camera.hfov_deg': (60.0, (1.0, 179.0)), 'start_x': (1.0, None),
+        'start_z': (-3.0, None), 'start_phi_deg': (0.0, None), 'lockstep': (False, None),
+        'lockstep_timeout_s': (2.0, (0.001, 3600.0)), 'use_egl': (False, None)}),
+    'bag_record': ((), {
+        'topics': (_STRINGS, None), 'output': ('', None), 'storage': ('mcap', None),
+        'max_bytes': (0, None), 'max_duration_s': (0.0, None),
+        'discovery_period_s': (0.5, None)}),
+    'bag_play': ((), {
+        'bag': ('', None), 'rate': (1.0, None), 'start_offset_s': (0.0, None),
+        'delay_s': (0.0, None), 'wait_for_subscribers_s': (0.0, None), 'loop': (False, None),
+        'clock': (False, None), 'clock_rate_hz': (40.0, None), 'remap': (_STRINGS, None),
+        'topics': (_STRINGS, None), 'exit_when_done': (True, None)}),
+}
+
+#: the node that owns each config section (its view of a file is the section's value)
+SECTION_NODE = {s: node for node, (secs, _) in NODES.items() for s in secs}
+
+
 def flatten(d: dict, prefix: str = '') -> dict[str, Any]:
     """Nested dict -> dotted names, as ROS 2 flattens a params file."""
     out = {}
@@ -96,24 +134,6 @@ def flatten(d: dict, prefix: str = '') -> dict[str, Any]:
         else:
             out[name] = v
     return out
-
-
-def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
-    """Flat parameters from a ROS 2 params YAML: the ``/**`` section, then ``node_name``'s."""
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f'cannot read params file {path}: {exc}') from exc
-    if not isinstance(doc, dict):
-        raise ValueError(f'params file {path}: top level must be a mapping')
-    flat: dict[str, Any] = {}
-    keys = ['/**'] + ([node_name, '/' + node_name] if node_name else [])
-    for key in keys:
-        sec = doc.get(key)
-        if isinstance(sec, dict) and isinstance(sec.get('ros__parameters'), dict):
-            flat.update(flatten(sec['ros__parameters']))
-    return flat
 
 
 def field_defaults(section: str) -> dict[str, Any]:
@@ -140,26 +160,248 @@ def all_defaults(sections: Iterable[str] = tuple(SECTIONS)) -> dict[str, Any]:
     return out
 
 
+def node_defaults(node: str) -> dict[str, Any]:
+    """Every parameter ``node`` declares (its sections, its own, rclpy's), with defaults."""
+    sections, own = NODES[node]
+    out = all_defaults(sections)
+    out.update({k: v[0] for k, v in own.items()})
+    out.update({k: v[0] for k, v in ROS_AUTOMATIC.items()})
+    return out
+
+
+def node_ranges(node: str) -> dict[str, tuple]:
+    sections, own = NODES[node]
+    out = {k: r for k, r in RANGES.items() if k.split('.', 1)[0] in sections}
+    out.update({k: v[1] for k, v in own.items() if v[1] is not None})
+    return out
+
+
+def known_names() -> dict[str, Any]:
+    """Every name a ``/**`` section may hold (a parameter of some node), with a default."""
+    out: dict[str, Any] = {}
+    for node in NODES:
+        for k, v in node_defaults(node).items():
+            out.setdefault(k, v)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Types: what rclpy would accept for a statically typed parameter declared with this default.
+
+_EXP_FLOAT = re.compile(r'^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$')
+
+
+def ros_type(default: Any) -> str:
+    if isinstance(default, bool):
+        return 'bool'
+    if isinstance(default, int):
+        return 'integer'
+    if isinstance(default, float):
+        return 'double'
+    if isinstance(default, str):
+        return 'string'
+    if isinstance(default, (list, tuple)):
+        return 'string_array' if default and isinstance(default[0], str) else 'double_array'
+    raise TypeError(f'no ROS parameter type for {default!r}')
+
+
+def _type_of(value: Any) -> str:
+    """The ROS type rcl would give ``value`` read from a file ('list' for a mixed list)."""
+    if isinstance(value, (list, tuple)):
+        if not value:
+            return 'empty list'
+        for t in ('bool', 'integer', 'double', 'string'):
+            if all(_type_of(v) == t for v in value):
+                return f'{t}_array'
+        return 'mixed list'
+    try:
+        return ros_type(value)
+    except TypeError:
+        return type(value).__name__
+
+
+def coerce(name: str, value: Any, default: Any, from_file: bool) -> Any:
+    """``value`` as the type of ``default``, or :class:`ParamsError` naming ``name``.
+
+    ``from_file``: the rules of a params file read by rclpy, where ``40`` is an integer that
+    a float parameter refuses (write ``40.0``). In Python (``from_file=False``) an int is
+    taken for a float. A bool is never a number, a number never a string.
+    """
+    want = ros_type(default)
+    if want == 'double' and isinstance(value, str) and _EXP_FLOAT.match(value.strip()):
+        value = float(value)  # YAML 1.1 reads 1e-3 as a string, rcl as a double
+    got = _type_of(value)
+    if want == got:
+        return list(value) if want.endswith('_array') else value
+    if want.endswith('_array') and got == 'empty list':
+        return []  # rcl reads [] as "not set"; the node keeps it an empty array
+    if want == 'double' and got == 'integer':
+        if not from_file:
+            return float(value)
+        raise ParamsError(f'{name}: {value!r} is an integer, the parameter is a float '
+                          f'(write {float(value)!r}: rclpy refuses an integer here)')
+    if want == 'double_array' and got == 'integer_array' and not from_file:
+        return [float(v) for v in value]
+    raise ParamsError(f'{name}: {value!r} is of type {got}, the parameter is of type {want} '
+                      f'(default {default!r})')
+
+
+def nearest(name: str, candidates: Iterable[str]) -> str:
+    """' (did you mean ...?)' with the closest of ``candidates`` (difflib), or ''."""
+    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
+    return f" (did you mean '{close[0]}'?)" if close else ''
+
+
+def _unknown(name: str, known: Iterable[str], where: str) -> str:
+    known = list(known)
+    head = name.split('.', 1)[0]
+    heads = sorted({k.split('.', 1)[0] for k in known if '.' in k})
+    if '.' in name and head not in heads:
+        return f"unknown section '{head}' in {where}{nearest(head, heads)}"
+    return f"unknown parameter '{name}' in {where}{nearest(name, known)}"
+
+
+# ----------------------------------------------------------------------------------------------
+# Reading files
+
+
+def read_params_document(path: str | Path) -> dict[str, dict[str, Any]]:
+    """A params file, checked: ``{'/**' or node name: {dotted name: value}}``.
+
+    Raises :class:`ParamsError` for an unreadable file, an unknown node section, a key other
+    than ``ros__parameters``, an unknown parameter or a wrong type (all of them, joined).
+    """
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParamsError(f'cannot read params file {path}: {exc}') from exc
+    if not isinstance(doc, dict):
+        raise ParamsError(f'params file {path}: the top level must be a mapping')
+    valid_sections = [WILDCARD] + ['/' + n for n in NODES]
+    errs: list[str] = []
+    out: dict[str, dict[str, Any]] = {}
+    for key, body in doc.items():
+        skey = str(key)
+        node = None if skey == WILDCARD else skey.lstrip('/')
+        if node is not None and node not in NODES:
+            errs.append(f"unknown node section '{skey}' in {path}"
+                        f"{nearest('/' + node, valid_sections)}; valid: "
+                        f"{', '.join(valid_sections)}")
+            continue
+        where = f'{skey} of {path}'
+        if not isinstance(body, dict):
+            errs.append(f'{where}: must be a mapping with {ROS_PARAMETERS!r}')
+            continue
+        for k in body:
+            if k != ROS_PARAMETERS:
+                errs.append(f"unknown key '{k}' in {where}{nearest(str(k), [ROS_PARAMETERS])}")
+        rp = body.get(ROS_PARAMETERS, {})
+        if not isinstance(rp, dict):
+            errs.append(f'{where}: {ROS_PARAMETERS} must be a mapping')
+            continue
+        known = known_names() if node is None else node_defaults(node)
+        flat = {}
+        for name, value in flatten(rp).items():
+            if name not in known:
+                errs.append(_unknown(name, known, where))
+                continue
+            try:
+                flat[name] = coerce(name, value, known[name], from_file=True)
+            except ParamsError as exc:
+                errs.append(f'{exc} (in {where})')
+        out[WILDCARD if node is None else node] = flat
+    if errs:
+        raise ParamsError('; '.join(errs))
+    return out
+
+
+def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
+    """Flat parameters from one params file: ``/**``, then ``node_name``'s section on top.
+
+    The whole file is checked (see :func:`read_params_document`), not only these sections.
+    """
+    doc = read_params_document(path)
+    flat = dict(doc.get(WILDCARD, {}))
+    if node_name:
+        flat.update(doc.get(node_name.lstrip('/'), {}))
+    return flat
+
+
+def overlay_files(path: str | Path | None) -> list[Path]:
+    """The files a run reads, in order: the package defaults, then ``path`` on top."""
+    files = []
+    default = default_params_path()
+    if default is not None:
+        files.append(Path(default))
+    if path:
+        p = Path(path)
+        if not files or p.resolve() != files[0].resolve():
+            files.append(p)
+    return files
+
+
+def load_node_params(node: str, paths: Sequence[str | Path]) -> dict[str, Any]:
+    """What ``node`` gets from ``--params-file`` of each path in turn (ROS 2's precedence).
+
+    rcl keeps the ``/**`` values and the node's own values apart and lets the node's own win;
+    within each kind a later file overrides an earlier one.
+    """
+    if node not in NODES:
+        raise ParamsError(f"unknown node '{node}'{nearest(node, NODES)}")
+    wild: dict[str, Any] = {}
+    own: dict[str, Any] = {}
+    for p in paths:
+        doc = read_params_document(p)
+        wild.update(doc.get(WILDCARD, {}))
+        own.update(doc.get(node, {}))
+    mine = node_defaults(node)
+    return {k: v for k, v in {**wild, **own}.items() if k in mine}
+
+
+def node_configs(path: str | Path | None = None) -> tuple[dict[str, Any], VelocityLimits]:
+    """The section configs as each owning node would build them, and the velocity limits.
+
+    ``path`` is an overlay on the package defaults (None: the defaults alone).
+    """
+    files = overlay_files(path)
+    configs = {}
+    ctrl: dict[str, Any] = {}
+    for section in SECTIONS:
+        node = SECTION_NODE[section]
+        flat = load_node_params(node, files)
+        configs[section] = build(section, flat)
+        if node == 'switching_controller':
+            ctrl = flat
+    own = NODES['switching_controller'][1]
+    limits = VelocityLimits(**{n: float(ctrl.get(f'limits.{n}', own[f'limits.{n}'][0]))
+                               for n in ('v_max', 'w_max', 'a_max', 'alpha_max')})
+    return configs, limits
+
+
+# ----------------------------------------------------------------------------------------------
+# Building configs
+
+
 def build(section: str, flat: dict[str, Any]):
-    """The section's config dataclass from flat parameters (unknown keys are rejected)."""
+    """The section's config dataclass from flat parameters (unknown keys, wrong types and
+    out-of-range values are rejected, naming the parameter)."""
     cls = SECTIONS[section]
     names = {f.name: f for f in dataclasses.fields(cls)}
+    defaults = field_defaults(section)
     kwargs = {}
     for key, val in flat.items():
         if not key.startswith(section + '.'):
             continue
         name = key[len(section) + 1:]
         if name not in names:
-            raise ValueError(f'unknown parameter {key!r}')
+            raise ParamsError(f"unknown parameter '{key}'{nearest(key, defaults)}")
+        val = coerce(key, val, defaults[key], from_file=False)
         lo_hi = RANGES.get(key)
-        if lo_hi is not None and isinstance(val, (int, float)) and not isinstance(val, bool):
-            if not (math.isfinite(val) and lo_hi[0] <= val <= lo_hi[1]):
-                raise ValueError(f'{key} = {val!r} outside [{lo_hi[0]}, {lo_hi[1]}]')
-        default = names[name].default
-        if isinstance(default, tuple) or name == 'schedule_s':
-            val = tuple(val or ())
-        elif isinstance(default, float) and isinstance(val, int) and not isinstance(val, bool):
-            val = float(val)
+        if lo_hi is not None and not (math.isfinite(val) and lo_hi[0] <= val <= lo_hi[1]):
+            raise ParamsError(f'{key} = {val!r} outside [{lo_hi[0]:g}, {lo_hi[1]:g}]')
+        if isinstance(names[name].default, tuple) or name == 'schedule_s':
+            val = tuple(float(v) for v in (val or ()))
         kwargs[name] = val
     return cls(**kwargs)
 

@@ -28,6 +28,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rclpy.signals import SignalHandlerOptions
 
 from ..core import params
+from ..core.outcome import EXIT_BAD_INPUT
 
 SPIN_PERIOD_S = 0.1
 
@@ -83,17 +84,25 @@ def run_node(node_cls: Callable[[], Node], args: Optional[list[str]] = None) -> 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     node = None
+    status = 0
     try:
         node = node_cls()
+        unknown = unknown_overrides(node)
+        if unknown:
+            raise params.ParamsError('; '.join(unknown))
         while rclpy.ok() and not stop.signum:
             rclpy.spin_once(node, timeout_sec=SPIN_PERIOD_S)
+    except params.ParamsError as exc:  # a bad params file: the node refuses to start
+        name = node.get_name() if node is not None else getattr(node_cls, '__name__', 'node')
+        rclpy.logging.get_logger(name).error(f'invalid parameters, not starting: {exc}')
+        status = EXIT_BAD_INPUT
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return status
 
 
 # ----------------------------------------------------------------------------------------------
@@ -114,19 +123,56 @@ def _descriptor(name: str, value: Any, description: str,
     return d
 
 
+def _overrides(node: Node) -> dict[str, Parameter]:
+    """The values the command line and the params files give this node (by name).
+
+    rclpy keeps them in ``Node._parameter_overrides`` and offers no public accessor; with
+    ``allow_undeclared_parameters=False`` (the default) it drops those never declared.
+    """
+    return dict(getattr(node, '_parameter_overrides', {}) or {})
+
+
+def unknown_overrides(node: Node) -> list[str]:
+    """Overrides that name no declared parameter of ``node`` nor of any node of the package
+    (a ``/**`` value is meant for all nodes), each with the nearest declared name."""
+    declared = set(node._parameters)
+    known = params.known_names()
+    return [f"unknown parameter '{n}'{params.nearest(n, declared)}"
+            for n in sorted(set(_overrides(node)) - declared) if n not in known]
+
+
 def declare_with_descriptor(node: Node, name: str, value: Any, description: str,
                             rng: Optional[tuple[float, float]] = None) -> Any:
     """Declare one parameter with a description and a range (``rng``, else ``params.RANGES``).
 
-    An empty list default is declared as a DOUBLE_ARRAY with no value (rclpy cannot infer a
-    type from ``[]``); reading it gives ``[]`` until one is set.
+    An empty list default is declared as a DOUBLE_ARRAY (rclpy cannot infer a type from
+    ``[]``) and then SET to an empty array: a parameter left "not set" breaks the
+    get_parameters service (so ``ros2 param dump``), and a params file's ``[]`` (which rcl
+    reads as "not set") ends up the same empty array.
+
+    An override of the wrong type or out of range raises ``params.ParamsError`` naming the
+    parameter, after an error line in the node's log.
     """
     desc = _descriptor(name, value, description, rng)
-    if isinstance(value, (list, tuple)) and not value:
-        desc.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-        node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
-    else:
-        node.declare_parameter(name, value, desc)
+    try:
+        if isinstance(value, (list, tuple)) and not value:
+            desc.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+            node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
+            if node.get_parameter_or(name, None).type_ == Parameter.Type.NOT_SET:
+                node.set_parameters([Parameter(name, Parameter.Type.DOUBLE_ARRAY, [])])
+        else:
+            node.declare_parameter(name, value, desc)
+    except (rclpy.exceptions.InvalidParameterTypeException,
+            rclpy.exceptions.InvalidParameterValueException) as exc:
+        given = _overrides(node).get(name)
+        reason = str(exc)
+        if given is not None:
+            try:
+                params.coerce(name, given.value, value, from_file=True)
+            except params.ParamsError as bad:
+                reason = str(bad)
+        node.get_logger().error(f'parameter {name} refused: {reason}')
+        raise params.ParamsError(f'{name}: {reason}') from exc
     return param_value(node, name)
 
 
@@ -168,7 +214,8 @@ class SectionParams:
                 f'{cls}.{field} (core config, see the params YAML; default {default!r}{extra})')
         reason = params.validate_flat(self.flat)
         if reason:
-            raise ValueError(f'invalid parameters: {reason}')
+            node.get_logger().error(f'invalid parameters: {reason}')
+            raise params.ParamsError(reason)
         node.add_on_set_parameters_callback(self._on_set)
 
     def configs(self) -> dict[str, Any]:

@@ -82,7 +82,7 @@ from ..core.estimation import EstimatorConfig, TwoViewEstimator
 from ..core.features import FeatureMatcher, to_grey
 from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
-from ..core.params import config_path, configs_from_flat, default_params_path, load_params_file
+from ..core.params import config_path, default_params_path, node_configs
 from ..core.switching import SwitchingController
 from ..dds import apply_one_host_profile
 
@@ -1224,7 +1224,7 @@ def _run(args: argparse.Namespace) -> int:
     if n_frames < 2 or repeats < 1:
         raise ValueError(f'need --frames >= 2 and --repeats >= 1, got {n_frames}, {repeats}')
     params_file = str(args.params or default_params_path())
-    configs = configs_from_flat(load_params_file(params_file))
+    configs = node_configs(params_file)[0]
     allowed = os.sched_getaffinity(0)
     cpu = args.cpu if args.cpu is not None else max(allowed)
     if cpu not in allowed:
@@ -1267,7 +1267,7 @@ def _run(args: argparse.Namespace) -> int:
                                   for p in (ours, base)}
         loop_file = str(args.loop_params or (config_path(SIM_LOOP_PARAMS) if loop == 'sim'
                                              else params_file))
-        loop_cfg = configs_from_flat(load_params_file(loop_file))
+        loop_cfg = node_configs(loop_file)[0]
         dur = args.loop_duration or (10.0 if quick else 1.5 * loop_cfg['controller'].T2)
         if loop == 'sim':
             log(f'closed loop in the simulator, {dur:g} s each, {Path(loop_file).name}')

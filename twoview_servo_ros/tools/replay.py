@@ -73,8 +73,6 @@ CMD_VEL = '/cmd_vel'
 STATE = '/servo/state'
 GEOMETRY = '/two_view/geometry'
 ODOM = '/odom'
-NODE_SECTIONS = {'matcher': 'feature_matcher', 'estimator': 'model_estimator',
-                 'controller': 'switching_controller', 'policy': 'switching_controller'}
 # the topics `twoview-servo sim --record` records; a type makes bag_record subscribe at once
 # (cmd_vel is discovered: the controller may publish Twist or TwistStamped)
 RECORD_TOPICS = ('camera/image_raw:sensor_msgs/msg/Image',
@@ -109,19 +107,8 @@ def read_image_file(path: str) -> tuple[np.ndarray, bool]:
 
 def load_node_configs(params_path: Optional[str]) -> tuple[dict, VelocityLimits]:
     """Config dataclasses per section as each node would see them, and the limits."""
-    from ..core.params import build, default_params_path, load_params_file
-    path = params_path or default_params_path()
-    configs = {}
-    flat_ctrl: dict = {}
-    for section, node in NODE_SECTIONS.items():
-        flat = load_params_file(path, node) if path else {}
-        configs[section] = build(section, flat)
-        if node == 'switching_controller':
-            flat_ctrl = flat
-    base = VelocityLimits()
-    limits = VelocityLimits(**{n: float(flat_ctrl.get(f'limits.{n}', getattr(base, n)))
-                               for n in ('v_max', 'w_max', 'a_max', 'alpha_max')})
-    return configs, limits
+    from ..core.params import node_configs
+    return node_configs(params_path)
 
 
 def topic_of(reader: BagReader, name: str) -> Optional[str]:

@@ -131,8 +131,9 @@ def node_commands(args: argparse.Namespace, params_file: str) -> dict[str, list[
     cmds = {}
     for mod, values in sets.items():
         node = NODE_NAMES[mod]
-        cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args',
-               '--params-file', params_file]
+        cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args']
+        for path in core_params.overlay_files(params_file):  # the defaults, then the overlay
+            cmd += ['--params-file', str(path)]
         for k, v in values.items():
             cmd += ['-p', f'{node}:{k}:={v}']
         cmds[mod] = cmd
@@ -144,9 +145,14 @@ def policy_name(controller: str, params_file: str) -> str:
     fixed = CONTROLLERS[controller]
     if fixed:
         return fixed
-    name = core_params.load_params_file(params_file, 'switching_controller').get(
-        'policy.name', 'inliers')
+    name = _controller_params(params_file).get('policy.name', 'inliers')
     return 'inliers' if name in ('epipolar', 'homography') else str(name)
+
+
+def _controller_params(params_file: str) -> dict:
+    """What switching_controller reads: the package defaults, then ``params_file``."""
+    return core_params.load_node_params('switching_controller',
+                                        core_params.overlay_files(params_file))
 
 
 def stop_children(procs: dict[str, subprocess.Popen], grace_s: float = 5.0) -> dict[str, int]:
@@ -444,7 +450,7 @@ class MatcherFault:
 def run(args: argparse.Namespace) -> int:
     log = (lambda s: None) if args.quiet else (lambda s: print(f'[sim] {s}', flush=True))
     params_file = str(Path(args.params) if args.params else default_params_path())
-    flat = core_params.load_params_file(params_file, 'switching_controller')
+    flat = _controller_params(params_file)  # strict: a bad file stops here, exit 2
     t2 = float(flat.get('controller.T2', 80.0))
     duration = float(args.duration) if args.duration is not None else 1.5 * t2
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix='sim_run_'))
