@@ -22,6 +22,7 @@ import numpy as np
 from .frames import wrap_angle
 from .geometry_types import TwoViewGeometry
 from .models import focal_evidence, pose_from_homography
+from .ranges import range_errors
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
@@ -98,25 +99,13 @@ class ControllerConfig:
 
 
 def validate_controller_config(c: ControllerConfig) -> list[str]:
-    """Cross-field checks; returns the reasons a configuration is rejected (empty if fine)."""
-    errs = []
-    for name in ('T2', 'k_c', 'k_t', 'k_13', 'k_33', 'rho', 'rho_min', 'blend_s',
-                 'pose_gamma', 'pose_k', 'pose_h', 'pose_e0_m', 'pose_blend_s', 'focal_prior',
-                 'converge_pose_m', 'converge_phi_deg', 'horizon_min_s',
-                 'converge_h13_px', 'converge_h33'):
-        v = getattr(c, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            errs.append(f'{name} must be a positive finite number, got {v!r}')
-    for name in ('T1', 'e_singular_px', 'converge_hold_s', 'epipolar_increment', 'psi_min_deg',
-                 'pose_phi_epipoles_m', 'focal_band'):
-        v = getattr(c, name)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            errs.append(f'{name} must be a non-negative finite number, got {v!r}')
-    if math.isfinite(c.T1) and math.isfinite(c.T2) and not c.T1 < c.T2:
+    """The reasons a configuration is rejected (empty if fine): the ranges of
+    ``core.ranges.RANGES``, the choices of the string fields and the cross-field rules."""
+    errs = range_errors('controller', c)  # the ranges: core/ranges.RANGES
+    times = (c.T1, c.T2)
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+           for v in times) and not c.T1 < c.T2:
         errs.append(f'T1 ({c.T1}) must be smaller than T2 ({c.T2})')
-    if not (math.isfinite(c.d_over_nz) and c.d_over_nz < 0):
-        errs.append(f'd_over_nz must be negative (plane in front of the target), '
-                    f'got {c.d_over_nz!r}')
     if c.pose_fade not in ('quartic', 'hold'):
         errs.append(f"pose_fade must be 'quartic' or 'hold', got {c.pose_fade!r}")
     if c.homography_law not in ('paper', 'pose'):
@@ -125,19 +114,9 @@ def validate_controller_config(c: ControllerConfig) -> list[str]:
         errs.append(f"rho_mode must be 'constant' or 'homography', got {c.rho_mode!r}")
     if c.h13_goal not in ('paper', 'psi'):
         errs.append(f"h13_goal must be 'paper' or 'psi', got {c.h13_goal!r}")
-    if not (math.isfinite(c.h13_psi_gain) and c.h13_psi_gain > 1.0):
-        errs.append(f'h13_psi_gain must be > 1 (the robot must head past the line of sight), '
-                    f'got {c.h13_psi_gain!r}')
-    if not (0.0 < c.output_filter <= 1.0):
-        errs.append(f'output_filter must be in (0, 1], got {c.output_filter!r}')
     for name in ('focal_online', 'pose_phi_h13'):
         if not isinstance(getattr(c, name), (bool, np.bool_)):
             errs.append(f'{name} must be a bool, got {getattr(c, name)!r}')
-    for name in ('pose_filter_xz', 'pose_filter_phi'):
-        if not (0.0 < getattr(c, name) <= 1.0):
-            errs.append(f'{name} must be in (0, 1], got {getattr(c, name)!r}')
-    if not (0.0 < c.psi_filter <= 1.0):
-        errs.append(f'psi_filter must be in (0, 1], got {c.psi_filter!r}')
     return errs
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from .camera import PinholeCamera
 from .geometry_types import TwoViewGeometry
+from .ranges import range_errors
 
 OPENCV_METHODS = {
     'ransac': cv2.RANSAC,
@@ -63,21 +64,9 @@ class EstimatorConfig:
             raise ValueError(f'f_method {self.f_method!r} not in {F_METHODS}')
         if self.h_method not in H_METHODS:
             raise ValueError(f'h_method {self.h_method!r} not in {H_METHODS}')
-        for name in ('f_threshold_px', 'h_threshold_px'):
-            v = getattr(self, name)
-            if not (0.0 < v <= 100.0):
-                raise ValueError(f'{name} must be in (0, 100] px, got {v!r}')
-        if not (0.5 <= self.confidence < 1.0):
-            raise ValueError(f'confidence must be in [0.5, 1), got {self.confidence!r}')
-        if self.max_iters < 1:
-            raise ValueError(f'max_iters must be >= 1, got {self.max_iters!r}')
-        if self.min_matches < 8 or self.min_inliers < 4:
-            raise ValueError(f'min_matches must be >= 8 and min_inliers >= 4, got '
-                             f'{self.min_matches}, {self.min_inliers}')
-        if not (0.0 <= self.h_prior_keep <= 1.0):
-            raise ValueError(f'h_prior_keep must be in [0, 1], got {self.h_prior_keep!r}')
-        if not (0.0 < self.planar_ratio <= 1.0):
-            raise ValueError(f'planar_ratio must be in (0, 1], got {self.planar_ratio!r}')
+        errs = range_errors('estimator', self)  # the ranges: core/ranges.RANGES
+        if errs:
+            raise ValueError('; '.join(errs))
 
 
 def _check_points(cur: np.ndarray, tgt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

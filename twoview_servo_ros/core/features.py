@@ -17,6 +17,8 @@ from typing import Any, Mapping
 import cv2
 import numpy as np
 
+from .ranges import range_errors
+
 # Detector name -> OpenCV factory. Which exist depends on the OpenCV build: the PyPI 5.x
 # wheels ship ORB and SIFT only (see ``available_detectors``).
 _FACTORIES = {
@@ -92,6 +94,9 @@ class MatcherConfig:
         if self.min_target_features > self.n_features:
             raise ValueError(f'min_target_features ({self.min_target_features}) exceeds '
                              f'n_features ({self.n_features})')
+        errs = range_errors('matcher', self)  # the upper bounds: core/ranges.RANGES
+        if errs:
+            raise ValueError('; '.join(errs))
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> 'MatcherConfig':

@@ -18,6 +18,7 @@ from .controllers import (EPIPOLAR, HOMOGRAPHY, NO_MODEL, ControllerConfig, Epip
 from .geometry_types import TwoViewGeometry
 from .models import pose_from_homography, psi_phi_from_homography
 from .p3dx import VelocityLimits, saturate
+from .ranges import range_errors
 
 POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homography')
 
@@ -40,10 +41,9 @@ class PolicyConfig:
     def __post_init__(self) -> None:
         if self.name not in POLICIES:
             raise ValueError(f'policy {self.name!r} not in {POLICIES}')
-        for n in ('inlier_margin', 'parallax_px', 'epipole_jump_px', 'min_dwell_s'):
-            v = getattr(self, n)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f'{n} must be a non-negative number, got {v!r}')
+        errs = range_errors('policy', self)  # the ranges: core/ranges.RANGES
+        if errs:
+            raise ValueError('; '.join(errs))
         if list(self.schedule_s) != sorted(self.schedule_s):
             raise ValueError(f'schedule_s must be increasing, got {self.schedule_s!r}')
 

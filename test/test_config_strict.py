@@ -1,0 +1,180 @@
+"""Strict configuration: typos and wrong types are errors, in the CLI and in the nodes; a params
+file is an overlay on the package defaults; the schema in core.params agrees with what the
+nodes declare."""
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from twoview_servo_ros import cli
+from twoview_servo_ros.core import params
+from twoview_servo_ros.core.ranges import RANGES, range_errors
+
+ROOT = Path(__file__).resolve().parents[1]
+DOMAIN_ID = 191
+SCHEMA_DOMAIN_ID = 192
+
+BAD = {  # file text -> (the bad name, the nearest valid one)
+    'section': ('/**:\n  ros__parameters:\n    controler:\n      T1: 30.0\n',
+                "'controler'", "'controller'"),
+    'wildcard': ('/*:\n  ros__parameters:\n    controller:\n      T1: 30.0\n',
+                 "'/*'", "'/**'"),
+    'ros_parameters': ('/**:\n  ros_parameters:\n    controller:\n      T1: 30.0\n',
+                       "'ros_parameters'", "'ros__parameters'"),
+    'node': ('/switching_controler:\n  ros__parameters:\n    autostart: true\n',
+             "'/switching_controler'", "'/switching_controller'"),
+    'key': ('/**:\n  ros__parameters:\n    controller:\n      k_cc: 0.3\n',
+            "'controller.k_cc'", "'controller.k_c'"),
+    'node_key': ('/switching_controller:\n  ros__parameters:\n    watchdog_timout_s: 1.0\n',
+                 "'watchdog_timout_s'", "'watchdog_timeout_s'"),
+    'string_for_float': ('/**:\n  ros__parameters:\n    controller:\n      T1: "forty"\n',
+                         'controller.T1', 'double'),
+    'bool_for_float': ('/**:\n  ros__parameters:\n    controller:\n      k_c: true\n',
+                       'controller.k_c', 'double'),
+    'int_for_float': ('/**:\n  ros__parameters:\n    controller:\n      T1: 30\n',
+                      'controller.T1', '30.0'),
+    'float_for_int': ('/**:\n  ros__parameters:\n    matcher:\n      n_features: 500.0\n',
+                      'matcher.n_features', 'integer'),
+    'int_array': ('/**:\n  ros__parameters:\n    policy:\n      schedule_s: [10, 20]\n',
+                  'policy.schedule_s', 'double_array'),
+}
+
+
+def write(tmp_path, text: str, name: str = 'p.yaml') -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize('case', list(BAD))
+def test_the_cli_exits_2_naming_the_bad_name_and_the_nearest(case, tmp_path, capsys):
+    text, bad, nearest = BAD[case]
+    path = write(tmp_path, text)
+    rc = cli.main(['synth', '--params', str(path), '--duration', '1'])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert bad in err and nearest in err, err
+
+
+def test_a_partial_file_loads_on_top_of_the_package_defaults(tmp_path):
+    path = write(tmp_path, '/**:\n  ros__parameters:\n    controller:\n      k_c: 0.3\n'
+                           '    matcher:\n      ratio: 0.7\n'
+                           '/switching_controller:\n  ros__parameters:\n'
+                           '    limits:\n      v_max: 0.5\n')
+    base, base_limits = params.node_configs(None)
+    got, limits = params.node_configs(path)
+    assert got['controller'] == dataclasses.replace(base['controller'], k_c=0.3)
+    assert got['matcher'] == dataclasses.replace(base['matcher'], ratio=0.7)
+    assert got['estimator'] == base['estimator'] and got['policy'] == base['policy']
+    assert limits == dataclasses.replace(base_limits, v_max=0.5)
+    # the defaults file's own values are the base, not only the dataclass defaults
+    full = params.load_node_params('switching_controller', [params.default_params_path()])
+    assert base['controller'].T2 == full['controller.T2']
+    assert cli.load_configs(str(path))['controller'].k_c == 0.3
+
+
+def test_a_node_section_beats_wildcard_values_whatever_the_file_order(tmp_path):
+    a = write(tmp_path, '/switching_controller:\n  ros__parameters:\n    controller:\n'
+                        '      k_c: 0.3\n', 'a.yaml')
+    b = write(tmp_path, '/**:\n  ros__parameters:\n    controller:\n      k_c: 0.4\n'
+                        '      k_t: 0.45\n', 'b.yaml')
+    flat = params.load_node_params('switching_controller', [a, b])
+    assert flat['controller.k_c'] == 0.3 and flat['controller.k_t'] == 0.45
+    assert 'matcher.ratio' not in flat  # the controller declares no matcher parameters
+
+
+def test_python_values_are_typed_too():
+    with pytest.raises(ValueError, match='controller.k_c'):
+        params.build('controller', {'controller.k_c': True})
+    with pytest.raises(ValueError, match='controller.T1'):
+        params.build('controller', {'controller.T1': 'forty'})
+    assert params.build('controller', {'controller.T1': 30}).T1 == 30.0  # int is fine here
+
+
+def test_every_numeric_field_has_a_range_and_the_dataclasses_enforce_it():
+    for section, cls in params.SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            key = f'{section}.{f.name}'
+            default = getattr(cls(), f.name)
+            if isinstance(default, (int, float)) and not isinstance(default, bool):
+                assert key in RANGES, f'{key} has no range'
+        assert range_errors(section, cls()) == [], section
+    for key, (lo, hi) in RANGES.items():
+        section, name = key.split('.', 1)
+        cls = params.SECTIONS[section]
+        default = getattr(cls(), name)
+        assert lo <= default <= hi, f'{key}: default {default} outside [{lo}, {hi}]'
+        outside = hi * 2 + 1 if isinstance(default, int) else hi * 2 + 1.0
+        with pytest.raises(ValueError, match=name):
+            cls(**{name: outside})
+
+
+def child_env(domain_id: int) -> dict:
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
+                PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT),
+                                                         os.environ.get('PYTHONPATH')])))
+
+
+@pytest.mark.parametrize('case', ['key', 'node_key', 'string_for_float', 'bool_for_float'])
+def test_a_node_refuses_to_start_and_its_log_names_the_parameter(case, tmp_path):
+    text, bad, nearest = BAD[case]
+    path = write(tmp_path, text)
+    r = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.nodes.controller_node',
+                        '--ros-args', '--params-file', str(params.default_params_path()),
+                        '--params-file', str(path)],
+                       env=child_env(DOMAIN_ID), capture_output=True, text=True, timeout=60)
+    log = r.stdout + r.stderr
+    assert r.returncode == 2, log
+    assert bad.strip("'") in log and 'Traceback' not in log, log
+    if case in ('key', 'node_key'):
+        assert nearest.strip("'") in log, log
+
+
+@pytest.fixture
+def ctx():
+    import rclpy
+    from rclpy.context import Context
+    c = Context()
+    rclpy.init(context=c, domain_id=SCHEMA_DOMAIN_ID)
+    yield c
+    rclpy.try_shutdown(context=c)
+
+
+def node_classes():
+    from twoview_servo_ros.nodes.controller_node import ControllerNode
+    from twoview_servo_ros.nodes.estimator_node import EstimatorNode
+    from twoview_servo_ros.nodes.matcher_node import MatcherNode
+    from twoview_servo_ros.nodes.sim_node import SimNode
+    return {'feature_matcher': MatcherNode, 'model_estimator': EstimatorNode,
+            'switching_controller': ControllerNode, 'p3dx_sim': SimNode}
+
+
+def test_the_schema_agrees_with_what_the_nodes_declare(ctx):
+    from rclpy.parameter import Parameter
+    kinds = {Parameter.Type.BOOL: 'bool', Parameter.Type.INTEGER: 'integer',
+             Parameter.Type.DOUBLE: 'double', Parameter.Type.STRING: 'string',
+             Parameter.Type.DOUBLE_ARRAY: 'double_array',
+             Parameter.Type.STRING_ARRAY: 'string_array'}
+    for name, cls in node_classes().items():
+        node = cls(context=ctx)
+        try:
+            declared = {n: p for n, p in node._parameters.items()}
+            schema = params.node_defaults(name)
+            assert set(declared) == set(schema), name
+            ranges = params.node_ranges(name)
+            for n, p in declared.items():
+                assert kinds[p.type_] == params.ros_type(schema[n]), (name, n)
+                if n not in ('start_type_description_service',):
+                    assert p.value == schema[n] or list(p.value) == list(schema[n]), (name, n)
+                d = node.describe_parameter(n)
+                rng = d.floating_point_range or d.integer_range
+                want = ranges.get(n)
+                got = (rng[0].from_value, rng[0].to_value) if rng else None
+                assert got == (tuple(float(v) if kinds[p.type_] == 'double' else v
+                                     for v in want) if want else None), (name, n, got, want)
+        finally:
+            node.destroy_node()
