@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv demo test synth paper sweep bench load clean colcon
+.PHONY: venv demo test test-fast synth paper sweep bench load clean colcon
 
 venv: $(STAMP)
 
@@ -45,6 +45,11 @@ load: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q test
+
+# the core and unit tests only (no DDS, no simulator, no closed loops; markers in
+# test/conftest.py)
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m fast test
 
 clean:
 	rm -rf $(VENV) build install log $(OUT) *.egg-info

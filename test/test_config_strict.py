@@ -2,7 +2,6 @@
 file is an overlay on the package defaults; the schema in core.params agrees with what the
 nodes declare."""
 import dataclasses
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +12,6 @@ from twoview_servo_ros import cli
 from twoview_servo_ros.core import params
 from twoview_servo_ros.core.ranges import RANGES, range_errors
 
-ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = 191
 SCHEMA_DOMAIN_ID = 192
 
@@ -112,15 +110,8 @@ def test_every_numeric_field_has_a_range_and_the_dataclasses_enforce_it():
             cls(**{name: outside})
 
 
-def child_env(domain_id: int) -> dict:
-    return dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
-                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
-                PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT),
-                                                         os.environ.get('PYTHONPATH')])))
-
-
 @pytest.mark.parametrize('case', ['key', 'node_key', 'string_for_float', 'bool_for_float'])
-def test_a_node_refuses_to_start_and_its_log_names_the_parameter(case, tmp_path):
+def test_a_node_refuses_to_start_and_its_log_names_the_parameter(case, tmp_path, child_env):
     text, bad, nearest = BAD[case]
     path = write(tmp_path, text)
     r = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.nodes.controller_node',
@@ -134,16 +125,6 @@ def test_a_node_refuses_to_start_and_its_log_names_the_parameter(case, tmp_path)
         assert nearest.strip("'") in log, log
 
 
-@pytest.fixture
-def ctx():
-    import rclpy
-    from rclpy.context import Context
-    c = Context()
-    rclpy.init(context=c, domain_id=SCHEMA_DOMAIN_ID)
-    yield c
-    rclpy.try_shutdown(context=c)
-
-
 def node_classes():
     from twoview_servo_ros.nodes.controller_node import ControllerNode
     from twoview_servo_ros.nodes.estimator_node import EstimatorNode
@@ -153,7 +134,8 @@ def node_classes():
             'switching_controller': ControllerNode, 'p3dx_sim': SimNode}
 
 
-def test_the_schema_agrees_with_what_the_nodes_declare(ctx):
+def test_the_schema_agrees_with_what_the_nodes_declare(ros_context):
+    ctx = ros_context(SCHEMA_DOMAIN_ID)
     from rclpy.parameter import Parameter
     kinds = {Parameter.Type.BOOL: 'bool', Parameter.Type.INTEGER: 'integer',
              Parameter.Type.DOUBLE: 'double', Parameter.Type.STRING: 'string',

@@ -93,8 +93,8 @@ def run_node(node_cls: Callable[[], Node], args: Optional[list[str]] = None) -> 
         while rclpy.ok() and not stop.signum:
             rclpy.spin_once(node, timeout_sec=SPIN_PERIOD_S)
     except params.ParamsError as exc:  # a bad params file: the node refuses to start
-        name = node.get_name() if node is not None else getattr(node_cls, '__name__', 'node')
-        rclpy.logging.get_logger(name).error(f'invalid parameters, not starting: {exc}')
+        if node is not None:  # else the declaration that refused it has logged it
+            node.get_logger().error(f'invalid parameters, not starting: {exc}')
         status = EXIT_BAD_INPUT
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -165,14 +165,14 @@ def declare_with_descriptor(node: Node, name: str, value: Any, description: str,
     except (rclpy.exceptions.InvalidParameterTypeException,
             rclpy.exceptions.InvalidParameterValueException) as exc:
         given = _overrides(node).get(name)
-        reason = str(exc)
+        reason = f'{name}: {exc}'
         if given is not None:
             try:
                 params.coerce(name, given.value, value, from_file=True)
             except params.ParamsError as bad:
-                reason = str(bad)
-        node.get_logger().error(f'parameter {name} refused: {reason}')
-        raise params.ParamsError(f'{name}: {reason}') from exc
+                reason = str(bad)  # names the parameter, the type and the default
+        node.get_logger().error(f'invalid parameters, not starting: {reason}')
+        raise params.ParamsError(reason) from exc
     return param_value(node, name)
 
 
@@ -214,7 +214,7 @@ class SectionParams:
                 f'{cls}.{field} (core config, see the params YAML; default {default!r}{extra})')
         reason = params.validate_flat(self.flat)
         if reason:
-            node.get_logger().error(f'invalid parameters: {reason}')
+            node.get_logger().error(f'invalid parameters, not starting: {reason}')
             raise params.ParamsError(reason)
         node.add_on_set_parameters_callback(self._on_set)
 

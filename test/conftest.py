@@ -1,0 +1,123 @@
+"""Shared fixtures and the markers of the test suite.
+
+Markers, set here by file (and for a few slow tests by name) so the test files need no edits:
+
+- ``ros``: starts DDS participants (an rclpy Context in the process, or node processes);
+- ``sim``: renders with PyBullet or runs the simulator loop;
+- ``slow``: a closed loop or a property sweep that takes many seconds;
+- ``fast``: none of these: the core and unit tests. ``make test-fast`` runs ``-m fast``;
+  ``make test`` runs everything.
+
+Fixtures: ``child_env(domain_id)`` (the environment of a node process: localhost discovery,
+the domain, this tree first on PYTHONPATH) and ``ros_context(domain_id, args=None)`` (a
+private, initialised rclpy Context, shut down after the test). Every module-level
+``*DOMAIN_ID*`` constant must be distinct across the test modules, so that the DDS graphs
+of different modules never meet; collection fails otherwise.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# file -> markers of all its tests (files not listed are fast unless named in SLOW)
+FILE_MARKS = {
+    'test_bag_nodes.py': ('ros',),
+    'test_bench.py': ('ros', 'sim', 'slow'),
+    'test_colcon.py': ('ros', 'slow'),
+    'test_executables.py': ('ros',),
+    'test_fuzz_handlers.py': ('ros',),
+    'test_no_ground_truth.py': ('ros',),
+    'test_nodes_inprocess.py': ('ros',),
+    'test_param_dump.py': ('ros', 'sim'),
+    'test_sim_loop.py': ('ros', 'sim', 'slow'),
+    'test_sim_world.py': ('sim',),
+}
+
+# (file, test name prefix) -> markers, for files that are mostly fast
+TEST_MARKS = {
+    ('test_config_strict.py', 'test_a_node_refuses'): ('ros',),
+    ('test_config_strict.py', 'test_the_schema_agrees'): ('ros', 'sim'),
+    ('test_replay.py', ''): ('slow',),
+}
+
+# fast files' tests that take many seconds each (closed loops, hypothesis sweeps)
+SLOW: tuple[str, ...] = ()
+
+MARKERS = {
+    'ros': 'starts DDS participants (rclpy Context or node processes)',
+    'sim': 'renders with PyBullet or runs the simulator',
+    'slow': 'takes many seconds (closed loops, sweeps)',
+    'fast': 'core and unit tests: none of ros, sim, slow (make test-fast)',
+}
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    for name, doc in MARKERS.items():
+        config.addinivalue_line('markers', f'{name}: {doc}')
+
+
+def _marks(item: pytest.Item) -> set[str]:
+    fname = item.path.name
+    marks = set(FILE_MARKS.get(fname, ()))
+    name = item.name
+    for (f, prefix), extra in TEST_MARKS.items():
+        if f == fname and name.startswith(prefix):
+            marks.update(extra)
+    if any(f'{fname}::{name}'.startswith(s) for s in SLOW):
+        marks.add('slow')
+    return marks
+
+
+def _check_domain_ids(items: list[pytest.Item]) -> None:
+    seen: dict[int, str] = {}
+    for mod in {item.module for item in items if getattr(item, 'module', None)}:
+        for attr, val in vars(mod).items():
+            if 'DOMAIN_ID' not in attr or not isinstance(val, int) or isinstance(val, bool):
+                continue
+            where = f'{Path(mod.__file__).name}:{attr}'
+            if val in seen and seen[val].split(':')[0] != where.split(':')[0]:
+                raise pytest.UsageError(f'ROS_DOMAIN_ID {val} is used by {seen[val]} and '
+                                        f'{where}: give each test module its own')
+            seen.setdefault(val, where)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        marks = _marks(item)
+        for m in sorted(marks):
+            item.add_marker(getattr(pytest.mark, m))
+        if not marks:
+            item.add_marker(pytest.mark.fast)
+    _check_domain_ids(items)
+
+
+@pytest.fixture
+def child_env():
+    """``child_env(domain_id)``: the environment of a node process for this tree."""
+    def make(domain_id: int) -> dict[str, str]:
+        path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get('PYTHONPATH')]))
+        return dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONPATH=path,
+                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    return make
+
+
+@pytest.fixture
+def ros_context():
+    """``ros_context(domain_id, args=None)``: an initialised private rclpy Context."""
+    import rclpy
+    from rclpy.context import Context
+    made = []
+
+    def make(domain_id: int, args: list[str] | None = None) -> Context:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain_id, args=args)
+        made.append(ctx)
+        return ctx
+
+    yield make
+    for ctx in made:
+        rclpy.try_shutdown(context=ctx)
