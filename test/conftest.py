@@ -44,8 +44,17 @@ TEST_MARKS = {
     ('test_replay.py', ''): ('slow',),
 }
 
-# fast files' tests that take many seconds each (closed loops, hypothesis sweeps)
-SLOW: tuple[str, ...] = ()
+# fast files' tests that take many seconds each: closed loops of the synthetic scene (one is
+# several seconds of CPU) and the longer property sweeps
+SLOW: tuple[str, ...] = tuple(f'test_core_control.py::{name}' for name in (
+    'test_switching_commands_respect_the_limits', 'test_switching_mixed_noise_free',
+    'test_switching_mixed_with_pixel_noise', 'test_other_scenes_with_pixel_noise',
+    'test_focal_length_too_long_still_converges', 'test_focal_length_25_percent_off',
+    'test_paper_homography_law_still_available', 'test_planar_scene_is_homography',
+    'test_general_scene_epipolar_then_homography', 'test_fixed_schedule_switches',
+    'test_principal_point_error_still_converges', 'test_rho_changes_the_pace',
+    'test_same_seed_same_run', 'test_posture_law_stabilises',
+))
 
 MARKERS = {
     'ros': 'starts DDS participants (rclpy Context or node processes)',

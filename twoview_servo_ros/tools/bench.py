@@ -82,7 +82,7 @@ from ..core.estimation import EstimatorConfig, TwoViewEstimator
 from ..core.features import FeatureMatcher, to_grey
 from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
-from ..core.params import config_path, default_params_path, node_configs
+from ..core.params import config_path, default_params_path, node_configs, overlay_files
 from ..core.switching import SwitchingController
 from ..dds import apply_one_host_profile
 
@@ -824,7 +824,9 @@ def start_nodes(params_file: str, camera: PinholeCamera, cpus: set[int],
         for mod, values in sets.items():
             node = NODE_MODULES[mod]
             cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args',
-                   '--params-file', params_file, '--log-level', 'warn']
+                   '--log-level', 'warn']
+            for path in overlay_files(params_file):  # the defaults, then the overlay
+                cmd += ['--params-file', str(path)]
             for k, v in values.items():
                 cmd += ['-p', f'{node}:{k}:={v}']
             procs[mod] = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
