@@ -54,7 +54,8 @@ SLOW: tuple[str, ...] = tuple(f'test_core_control.py::{name}' for name in (
     'test_general_scene_epipolar_then_homography', 'test_fixed_schedule_switches',
     'test_principal_point_error_still_converges', 'test_rho_changes_the_pace',
     'test_same_seed_same_run', 'test_posture_law_stabilises',
-))
+)) + ('test_core_estimation.py::test_planar_homography_is_less_noisy',
+      'test_bag.py::test_random_corruption')
 
 MARKERS = {
     'ros': 'starts DDS participants (rclpy Context or node processes)',
