@@ -171,3 +171,13 @@ def test_sim_gives_the_nodes_the_defaults_then_the_overlay(tmp_path):
     for cmd in sim_run.node_commands(args, str(overlay)).values():
         files = [cmd[i + 1] for i, a in enumerate(cmd) if a == '--params-file']
         assert files == [str(params.default_params_path()), str(overlay)]
+
+
+@pytest.mark.parametrize('argv', [['sweep', '--n', '1', '--workers', '1'], ['sim', '--quiet'],
+                                  ['replay', 'no-such-bag']])
+def test_every_subcommand_checks_the_file_before_it_starts(argv, tmp_path, capsys):
+    text, bad, nearest = BAD['key']
+    path = write(tmp_path, text)
+    rc = cli.main(argv + ['--params', str(path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and bad in err and nearest in err, err

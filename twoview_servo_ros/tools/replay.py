@@ -63,7 +63,9 @@ from ..core.camera import PinholeCamera
 from ..core.estimation import TwoViewEstimator
 from ..core.features import FeatureMatcher
 from ..core.geometry_types import TwoViewGeometry
+from ..core.outcome import EXIT_BAD_INPUT
 from ..core.p3dx import VelocityLimits
+from ..core.params import ParamsError
 from ..core.servo import ServoLoop
 
 IMAGE = '/camera/image_raw'
@@ -497,6 +499,10 @@ def _guarded(fn):
     def run(args: argparse.Namespace) -> int:
         try:
             return fn(args)
+        except ParamsError as exc:  # a bad params file is bad input, as in every subcommand
+            print(f"twoview-servo {getattr(args, 'cmd', fn.__name__)}: error: {exc}",
+                  file=sys.stderr)
+            return EXIT_BAD_INPUT
         except (BagError, ReplayError, ValueError, OSError) as exc:
             print(f"twoview-servo {getattr(args, 'cmd', fn.__name__)}: error: {exc}",
                   file=sys.stderr)
