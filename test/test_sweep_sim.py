@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from twoview_servo_ros.core.frames import Pose2D
-from twoview_servo_ros.core.params import default_params_path, load_params_file
 from twoview_servo_ros.tools import sweep_sim as S
 
 
@@ -52,9 +51,7 @@ def test_success_map_is_drawn(tmp_path):
 def test_a_start_facing_away_ends_with_no_model():
     """Heading 180 deg: the scene is behind the camera, the servo gives up by itself (the
     controller's give_up_s) and the run names why, in seconds of servo time."""
-    flat = load_params_file(default_params_path(), 'switching_controller')
-    s = S.run_rendered(S.RenderedRun(start=Pose2D(0.0, -4.0, math.pi), flat=flat,
-                                     give_up_s=1.0))
+    s = S.run_rendered(S.RenderedRun(start=Pose2D(0.0, -4.0, math.pi), give_up_s=1.0))
     assert s['end_reason'] == 'no_model', s.get('error')
     assert s['converged'] is False and s['duration_s'] <= 1.2
     assert s['final_error']['phi_deg'] == pytest.approx(180.0, abs=0.5)

@@ -20,7 +20,7 @@ from . import one_blas_thread, report, stopping
 from .core.frames import Pose2D
 from .core.metrics import success
 from .core.outcome import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED, exit_code
-from .core.params import RANGES, configs_from_flat, default_params_path, load_params_file
+from .core.params import RANGES, default_params_path, node_configs
 
 log = logging.getLogger('twoview_servo_ros.cli')  # also when run as __main__
 
@@ -30,9 +30,15 @@ CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homogra
 
 
 def load_configs(path: Optional[str]) -> dict:
-    p = path or default_params_path()
-    flat = load_params_file(p) if p else {}
-    return configs_from_flat(flat)
+    """The section configs of the package defaults with ``path`` (an overlay) on top.
+
+    Strict: an unknown section, node or key, or a wrong type, is a ``ParamsError`` (a
+    ValueError: exit 2) naming it and the nearest valid name. ``'limits'`` holds the robot's
+    velocity limits (``limits.*`` of switching_controller), so they bind in synth and sweep
+    as in the nodes.
+    """
+    configs, limits = node_configs(path)
+    return {**configs, 'limits': limits}
 
 
 def with_give_up(args, controller):
@@ -57,7 +63,7 @@ def synth_config(args, configs: dict, **over):
               scene=args.scene, noise_px=args.noise_px, seed=args.seed,
               duration=args.duration, focal_scale=args.focal_scale,
               principal_offset_px=args.principal_offset_px, controller=controller,
-              policy=policy, estimator=configs['estimator'])
+              policy=policy, estimator=configs['estimator'], limits=configs['limits'])
     kw.update(over)
     return SynthConfig(**kw)
 
@@ -95,7 +101,8 @@ def cmd_paper(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfgs = load_configs(args.params)
-    base = dict(controller=cfgs['controller'], estimator=cfgs['estimator'], seed=args.seed)
+    base = dict(controller=cfgs['controller'], estimator=cfgs['estimator'], seed=args.seed,
+                limits=cfgs['limits'])
     pol = cfgs['policy']
 
     def pose(s):
@@ -177,8 +184,8 @@ def cmd_sweep(args) -> int:
         jobs.append(SynthConfig(start=Pose2D(x, z, math.radians(phi)), scene=args.scene,
                                 noise_px=args.noise_px, seed=args.seed + i,
                                 controller=with_give_up(args, cfgs['controller']),
-                                policy=cfgs['policy'],
-                                estimator=cfgs['estimator']))
+                                policy=cfgs['policy'], estimator=cfgs['estimator'],
+                                limits=cfgs['limits']))
     t0 = time.time()
     results: list[dict] = []
     workers = max(1, min(args.workers, os.cpu_count() or 1))
@@ -238,10 +245,9 @@ def _sweep_output(args, runs: list[dict], n_planned: int, t0: float, interrupted
 def cmd_sweep_sim(args) -> int:
     """The rendered sweep (tools/sweep_sim.py): in-process lockstep loops in the world."""
     from .tools import sweep_sim
+    node_configs(args.params)  # bad parameters: exit 2 before any run
     p = args.params or default_params_path()
-    flat = load_params_file(p, 'switching_controller') if p else {}
-    configs_from_flat(flat)  # bad parameters: exit 2 before any run
-    jobs = sweep_sim.jobs_for(args.n, args.seed, args.scene, flat, args.give_up_s)
+    jobs = sweep_sim.jobs_for(args.n, args.seed, args.scene, args.params, args.give_up_s)
     t0 = time.time()
     runs: list[dict] = []
     pb = report.bar(len(jobs), 'rendered sweep', quiet=args.quiet)

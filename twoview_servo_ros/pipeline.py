@@ -24,15 +24,6 @@ from .core.geometry_types import TwoViewGeometry
 from .core.p3dx import VelocityLimits
 from .core.servo import ServoLoop
 
-LIMIT_KEYS = ('v_max', 'w_max', 'a_max', 'alpha_max')
-
-
-def limits_from_flat(flat: Mapping[str, Any]) -> VelocityLimits:
-    """``limits.*`` of a flat parameter dict over the P3-DX defaults."""
-    base = VelocityLimits()
-    kw = {k: float(flat.get(f'limits.{k}', getattr(base, k))) for k in LIMIT_KEYS}
-    return VelocityLimits(**kw)
-
 
 @dataclass
 class StepResult:

@@ -100,7 +100,7 @@ from ..core.estimation import EstimatorConfig, TwoViewEstimator
 from ..core.features import FeatureMatcher, to_grey
 from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
-from ..core.params import config_path, configs_from_flat, default_params_path, load_params_file
+from ..core.params import config_path, default_params_path, node_configs, overlay_files
 from ..core.switching import SwitchingController
 from ..core.synthetic import SCENES  # the rendered worlds bear the same names (a test)
 from ..dds import apply_one_host_profile
@@ -970,7 +970,9 @@ def start_nodes(params_file: str, camera: PinholeCamera, cpus: set[int],
         for mod, values in sets.items():
             node = NODE_MODULES[mod]
             cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args',
-                   '--params-file', params_file, '--log-level', 'warn']
+                   '--log-level', 'warn']
+            for path in overlay_files(params_file):  # the defaults, then the overlay
+                cmd += ['--params-file', str(path)]
             for k, v in values.items():
                 cmd += ['-p', f'{node}:{k}:={v}']
             procs[mod] = stopping.register(subprocess.Popen(
@@ -1401,7 +1403,7 @@ def _run(args: argparse.Namespace) -> int:
     if n_frames < 2 or repeats < 1:
         raise ValueError(f'need --frames >= 2 and --repeats >= 1, got {n_frames}, {repeats}')
     params_file = str(args.params or default_params_path())
-    configs = configs_from_flat(load_params_file(params_file))
+    configs = node_configs(params_file)[0]
     allowed = os.sched_getaffinity(0)
     cpu = args.cpu if args.cpu is not None else max(allowed)
     if cpu not in allowed:
@@ -1467,7 +1469,7 @@ def _run(args: argparse.Namespace) -> int:
                                   for p in (ours, base, strong)}
         loop_file = str(args.loop_params or (config_path(SIM_LOOP_PARAMS) if loop == 'sim'
                                              else params_file))
-        loop_cfg = configs_from_flat(load_params_file(loop_file))
+        loop_cfg = node_configs(loop_file)[0]
         dur = args.loop_duration or (10.0 if quick else 1.5 * loop_cfg['controller'].T2)
         if loop == 'sim':
             log(f'closed loop in the simulator, {dur:g} s each, {Path(loop_file).name}')

@@ -67,6 +67,7 @@ from ..core.features import FeatureMatcher
 from ..core.geometry_types import TwoViewGeometry
 from ..core.outcome import EXIT_BAD_INPUT, EXIT_RUNTIME
 from ..core.p3dx import VelocityLimits
+from ..core.params import ParamsError
 from ..core.servo import ServoLoop
 
 log = logging.getLogger('twoview_servo_ros.replay')
@@ -79,8 +80,6 @@ CMD_VEL = '/cmd_vel'
 STATE = '/servo/state'
 GEOMETRY = '/two_view/geometry'
 ODOM = '/odom'
-NODE_SECTIONS = {'matcher': 'feature_matcher', 'estimator': 'model_estimator',
-                 'controller': 'switching_controller', 'policy': 'switching_controller'}
 # the topics `twoview-servo sim --record` records; a type makes bag_record subscribe at once
 # (cmd_vel is discovered: the controller may publish Twist or TwistStamped)
 RECORD_TOPICS = ('camera/image_raw:sensor_msgs/msg/Image',
@@ -126,19 +125,8 @@ def read_image_file(path: str) -> tuple[np.ndarray, bool]:
 
 def load_node_configs(params_path: Optional[str]) -> tuple[dict, VelocityLimits]:
     """Config dataclasses per section as each node would see them, and the limits."""
-    from ..core.params import build, default_params_path, load_params_file
-    path = params_path or default_params_path()
-    configs = {}
-    flat_ctrl: dict = {}
-    for section, node in NODE_SECTIONS.items():
-        flat = load_params_file(path, node) if path else {}
-        configs[section] = build(section, flat)
-        if node == 'switching_controller':
-            flat_ctrl = flat
-    base = VelocityLimits()
-    limits = VelocityLimits(**{n: float(flat_ctrl.get(f'limits.{n}', getattr(base, n)))
-                               for n in ('v_max', 'w_max', 'a_max', 'alpha_max')})
-    return configs, limits
+    from ..core.params import node_configs
+    return node_configs(params_path)
 
 
 def topic_of(reader: BagReader, name: str) -> Optional[str]:
@@ -530,6 +518,10 @@ def _guarded(fn):
     def run(args: argparse.Namespace) -> int:
         try:
             return fn(args)
+        except ParamsError as exc:  # a bad params file is bad input, as in every subcommand
+            print(f"twoview-servo {getattr(args, 'cmd', fn.__name__)}: error: {exc}",
+                  file=sys.stderr)
+            return EXIT_BAD_INPUT
         except (BagError, ReplayError, ValueError, OSError) as exc:
             log.error(f"twoview-servo {getattr(args, 'cmd', fn.__name__)}: error: {exc}")
             return EXIT_BAD_INPUT if isinstance(exc, ReplayUsageError) else EXIT_RUNTIME

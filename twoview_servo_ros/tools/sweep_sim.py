@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
@@ -60,7 +60,7 @@ class RenderedRun:
     start: Pose2D
     scene: str = 'mixed'
     scene_seed: int = 0
-    flat: dict = field(default_factory=dict)  # the flat parameters (one params file)
+    params: Optional[str] = None              # the params file: an overlay on the defaults
     duration_s: Optional[float] = None        # default 1.5 controller.T2
     give_up_s: Optional[float] = None         # default controller.give_up_s
     keep_rows: bool = False
@@ -81,24 +81,25 @@ def _world(scene: str, seed: int) -> Any:
 
 def run_rendered(job: RenderedRun) -> dict[str, Any]:
     """The closed loop from ``job.start``; the summary (``core.metrics.summarise`` schema)."""
+    import dataclasses
+
     from ..core.metrics import summarise
-    from ..core.params import configs_from_flat
-    from ..pipeline import limits_from_flat
+    from ..core.params import node_configs
     from .sim_run import switch_times
     t_wall = time.perf_counter()
     rows: list[dict] = []
     reason = 'timed_out'
     err = ''
     try:
-        flat = dict(job.flat)
+        configs, limits = node_configs(job.params)  # as the nodes would build them
         if job.give_up_s is not None:
-            flat['controller.give_up_s'] = float(job.give_up_s)
-        configs = configs_from_flat(flat)
+            configs['controller'] = dataclasses.replace(configs['controller'],
+                                                        give_up_s=float(job.give_up_s))
         duration = (job.duration_s if job.duration_s is not None
                     else 1.5 * configs['controller'].T2)
         world = _world(job.scene, job.scene_seed)
         world.reset(Pose2D(0.0, 0.0, 0.0))
-        pipe = Pipeline(configs, world.camera_model(), limits_from_flat(flat))
+        pipe = Pipeline(configs, world.camera_model(), limits)
         pipe.set_target(world.render())
         world.reset(job.start)
         pipe.start()
@@ -251,9 +252,10 @@ def _indexed(item: tuple[int, RenderedRun]) -> tuple[int, dict]:
     return item[0], run_rendered(item[1])
 
 
-def jobs_for(n: int, seed: int, scene: str, flat: dict, give_up_s: float,
-             duration_s: Optional[float] = None) -> list[RenderedRun]:
+def jobs_for(n: int, seed: int, scene: str, params: Optional[str],
+             give_up_s: Optional[float], duration_s: Optional[float] = None
+             ) -> list[RenderedRun]:
     """The sweep's runs: ``n`` starts from ``seed`` in ``scene`` (scene seed 0)."""
-    return [RenderedRun(start=s, scene=scene, scene_seed=0, flat=dict(flat),
+    return [RenderedRun(start=s, scene=scene, scene_seed=0, params=params,
                         duration_s=duration_s, give_up_s=give_up_s, index=i)
             for i, s in enumerate(sample_starts(n, seed))]
