@@ -174,10 +174,13 @@ def test_sim_gives_the_nodes_the_defaults_then_the_overlay(tmp_path):
 
 
 @pytest.mark.parametrize('argv', [['sweep', '--n', '1', '--workers', '1'], ['sim', '--quiet'],
-                                  ['replay', 'no-such-bag']])
+                                  ['replay', 'BAGDIR']])
 def test_every_subcommand_checks_the_file_before_it_starts(argv, tmp_path, capsys):
+    """(replay: an existing directory, so that the bag argument itself passes its check.)"""
     text, bad, nearest = BAD['key']
     path = write(tmp_path, text)
+    (tmp_path / 'bag').mkdir()
+    argv = [str(tmp_path / 'bag') if a == 'BAGDIR' else a for a in argv]
     rc = cli.main(argv + ['--params', str(path)])
     err = capsys.readouterr().err
     assert rc == 2 and bad in err and nearest in err, err

@@ -119,7 +119,8 @@ def test_state_msg_round_trip() -> None:
     # the controller's reason for its command travels in a label after the fields
     msg = C.state_to_msg(dict(state, delta=-1, v=0.0, w=0.0, phase='stopped',
                               reason='no valid model: too few matches: 0 < 12'))
-    assert [d.label for d in msg.layout.dim][:16] == list(layouts.SERVO_STATE_FIELDS)
+    assert [d.label for d in msg.layout.dim][:layouts.SERVO_STATE_LEN] == list(
+        layouts.SERVO_STATE_FIELDS)
     back = C.state_from_msg(msg)
     assert back['reason'] == 'no valid model: too few matches: 0 < 12'
     assert back['phase'] == 'stopped' and back['delta'] == -1

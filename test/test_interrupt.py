@@ -167,8 +167,8 @@ def test_synth_sigint_writes_interrupted_json(tmp_path):
     """A command without a partial run of its own still writes end_reason interrupted."""
     out = tmp_path / 'synth.json'
     proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.cli', 'synth',
-                             '--start', '0', '-3', '180', '--duration', '1e5', '--json',
-                             str(out)],
+                             '--start', '0', '-3', '180', '--duration', '1e5',
+                             '--give-up-s', '3000', '--json', str(out)],
                             env=env_for(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     time.sleep(5.0)

@@ -27,11 +27,13 @@ def test_node_sections_override_the_shared_ones(tmp_path):
     section, with and without the leading slash)."""
     path = tmp_path / 'p.yaml'
     path.write_text('/**:\n  ros__parameters:\n    controller: {T2: 80.0, T1: 40.0}\n'
+                    '    estimator: {f_threshold_px: 1.5}\n'
                     '/switching_controller:\n  ros__parameters:\n    controller: {T2: 90.0}\n'
-                    'model_estimator:\n  ros__parameters:\n    controller: {T2: 70.0}\n')
+                    'model_estimator:\n  ros__parameters:\n    estimator: {f_threshold_px: 2.5}\n')
     own = params.load_params_file(path, 'switching_controller')
     assert own['controller.T2'] == 90.0 and own['controller.T1'] == 40.0
-    assert params.load_params_file(path, 'model_estimator')['controller.T2'] == 70.0
+    assert own['estimator.f_threshold_px'] == 1.5
+    assert params.load_params_file(path, 'model_estimator')['estimator.f_threshold_px'] == 2.5
     assert params.load_params_file(path, 'feature_matcher')['controller.T2'] == 80.0
     assert params.load_params_file(path)['controller.T2'] == 80.0
     # the package file: the simulator's own section adds its keys to the shared ones
