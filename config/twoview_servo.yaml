@@ -33,7 +33,7 @@
       focal_online: true    # pose law: estimate the focal length from H (a bad calibration)
       focal_prior: 0.05     # weight of the configured focal length (one frame at 28 deg)
       focal_band: 0.15      # use the estimate only once it is over 15 % off (noise reads 3-7 %)
-      scale_online: true    # estimate d_pi / n_z from the commanded motion (d_over_nz: the prior)
+      scale_online: false   # estimate d_pi / n_z from the commanded motion (d_over_nz: its prior)
       pre_phase: true
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late

@@ -70,3 +70,24 @@ def test_every_end_reason_has_an_exit_code():
                      'interrupted': 130, 'error': 1}
     with pytest.raises(ValueError, match='unknown end reason'):
         exit_code('finished')
+
+
+@pytest.mark.parametrize('ratio,scale_online', [(0.5, False), (2.0, False), (0.5, True),
+                                                (2.0, True)])
+def test_verdict_does_not_fire_while_the_plane_distance_is_off(ratio, scale_online):
+    """``d_over_nz`` half or twice the true plane distance biases the pose from H by that
+    factor: the verdict may come late or not at all, but it must not fire away from the goal
+    (5 cm / 1 deg). With the scale estimated online the estimate ends near the truth."""
+    import dataclasses
+
+    from twoview_servo_ros.core.controllers import ControllerConfig
+    from twoview_servo_ros.core.metrics import success
+    from twoview_servo_ros.core.synthetic import PLANE_Z, SynthConfig, run_synthetic
+    ctrl = dataclasses.replace(ControllerConfig(), d_over_nz=-PLANE_Z * ratio,
+                               scale_online=scale_online)
+    r = run_synthetic(SynthConfig(start=Pose2D(1.0, -3.0, 0.0), controller=ctrl))
+    s = r.summary
+    assert (not s['converged']) or success(s), s['final_error']
+    assert s['end_reason'] in ('converged', 'timed_out')
+    if scale_online:  # noise-free: the online scale makes the verdict fire, and honestly
+        assert s['converged'] and success(s), s['final_error']

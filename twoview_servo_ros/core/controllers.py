@@ -88,7 +88,7 @@ class ControllerConfig:
     focal_online: bool = True
     focal_prior: float = 0.05
     focal_band: float = 0.15
-    scale_online: bool = True
+    scale_online: bool = False
     converge_pose_m: float = 0.01
     converge_phi_deg: float = 0.25
     converge_h13_px: float = 2.0
