@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CompressedImage, Image
@@ -68,11 +67,8 @@ def test_codec_round_trips_and_errors():
 
 
 @pytest.fixture
-def ctx():
-    c = Context()
-    rclpy.init(context=c, domain_id=DOMAIN_ID)
-    yield c
-    rclpy.try_shutdown(context=c)
+def ctx(ros_context):
+    return ros_context(DOMAIN_ID)
 
 
 def test_matcher_compressed_transport(ctx, tmp_path):

@@ -11,9 +11,7 @@ import time
 import numpy as np
 import pytest
 
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
@@ -35,11 +33,8 @@ DOMAIN_ID = 226
 
 
 @pytest.fixture
-def ctx():
-    c = Context()
-    rclpy.init(context=c, domain_id=DOMAIN_ID)
-    yield c
-    rclpy.try_shutdown(context=c)
+def ctx(ros_context):
+    return ros_context(DOMAIN_ID)
 
 
 def pipeline(ctx, debug_hz=2.0):

@@ -505,15 +505,22 @@ class BaselinePipeline:
         timer.add('detect_describe', t2 - t1)
         good = []
         if des1 is not None and des2 is not None and len(kp1) >= 2 and len(kp2) >= 2:
-            for pair in self.flann.knnMatch(des1, des2, k=2):
-                if len(pair) == 2 and pair[0].distance < self.RATIO * pair[1].distance:
-                    good.append(pair[0])
+            good = self._ratio_test(self.flann.knnMatch(des1, des2, k=2))
         cur = np.float32([kp1[m.queryIdx].pt for m in good]).reshape(-1, 2)
         tgt = np.float32([kp2[m.trainIdx].pt for m in good]).reshape(-1, 2)
-        score = np.zeros(len(good), np.float32)
+        return self._encode_and_estimate(cur, tgt, t2, stamp, timer)
+
+    def _ratio_test(self, pairs: Any) -> list:
+        """Lowe's ratio test on k = 2 nearest neighbours."""
+        return [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.RATIO * p[1].distance]
+
+    def _encode_and_estimate(self, cur: np.ndarray, tgt: np.ndarray, t2: float, stamp: float,
+                             timer: Timer) -> TwoViewGeometry:
+        """The matches through the wire's codec, then F and H; the stages timed from ``t2``
+        (the end of detection)."""
         t3 = time.perf_counter()
         timer.add('match', t3 - t2)
-        cur, tgt = self.codec.matches(cur, tgt, score)
+        cur, tgt = self.codec.matches(cur, tgt, np.zeros(len(cur), np.float32))
         t4 = time.perf_counter()
         timer.add('message_encoding', t4 - t3)
         g = self._estimate(cur, tgt, stamp, timer)
@@ -618,21 +625,10 @@ class StrongBaselinePipeline(BaselinePipeline):
         timer.add('detect_describe', t2 - t1)
         good = []
         if des is not None and self.des_t is not None and len(kp) >= 2:
-            for pair in self.bf.knnMatch(des, self.des_t, k=2):
-                if len(pair) == 2 and pair[0].distance < self.RATIO * pair[1].distance:
-                    good.append(pair[0])
+            good = self._ratio_test(self.bf.knnMatch(des, self.des_t, k=2))
         cur = np.float32([kp[m.queryIdx].pt for m in good]).reshape(-1, 2)
         tgt = self.pt_t[[m.trainIdx for m in good]].reshape(-1, 2)
-        score = np.zeros(len(good), np.float32)
-        t3 = time.perf_counter()
-        timer.add('match', t3 - t2)
-        cur, tgt = self.codec.matches(cur, tgt, score)
-        t4 = time.perf_counter()
-        timer.add('message_encoding', t4 - t3)
-        g = self._estimate(cur, tgt, stamp, timer)
-        timer.add('estimate_other', (time.perf_counter() - t4)
-                  - (timer.ms.get('F', 0.0) + timer.ms.get('H', 0.0)) * 1e-3)
-        return g
+        return self._encode_and_estimate(cur, tgt, t2, stamp, timer)
 
 
 def process_frame(pipe: Any, ctrl: SwitchingController, msg: Any, t: float,
