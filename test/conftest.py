@@ -19,7 +19,14 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import pytest
+from twoview_servo_ros import one_blas_thread
+
+# Before anything imports numpy: one BLAS thread in the test process, as in the nodes and
+# the sweep workers. A BLAS pool of two threads spins on the cores the node processes need:
+# a synthetic closed loop ran 2x slower beside them with it.
+one_blas_thread()
+
+import pytest  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
