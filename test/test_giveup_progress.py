@@ -11,12 +11,14 @@ import termios
 import pytest
 
 from twoview_servo_ros import report
-from twoview_servo_ros.core.giveup import GiveUp, end_reason
+from twoview_servo_ros.core.giveup import GiveUp
 from twoview_servo_ros.core.outcome import END_REASONS
 
 
-def rows(deltas, dt=0.1):
-    return [{'t': k * dt, 'delta': d} for k, d in enumerate(deltas)]
+def first_reason(deltas, give_up_s, dt=0.1):
+    """The rule fed one frame per servo-state delta (-1: no model); its first answer."""
+    g = GiveUp(give_up_s)
+    return next((r for k, d in enumerate(deltas) if (r := g.update(k * dt, d >= 0))), None)
 
 
 def test_no_model_from_the_start_gives_up_after_give_up_s():
@@ -28,15 +30,14 @@ def test_no_model_from_the_start_gives_up_after_give_up_s():
 
 
 def test_model_lost_after_one_was_had_is_target_lost():
-    assert end_reason(rows([-1] * 10 + [1] * 30 + [-1] * 31), False, 3.0) == 'target_lost'
+    assert first_reason([-1] * 10 + [1] * 30 + [-1] * 31, 3.0) == 'target_lost'
     # a gap shorter than give_up_s is not an end
-    assert end_reason(rows([1] * 10 + [-1] * 29 + [0] * 10), False, 3.0) == 'timed_out'
+    assert first_reason([1] * 10 + [-1] * 29 + [0] * 10, 3.0) is None
 
 
 def test_end_reason_vocabulary_and_precedence():
-    assert end_reason(rows([-1] * 100), True, 1.0) == 'converged'
-    assert end_reason(rows([-1] * 100), False, 1.0) == 'no_model'
-    assert end_reason(rows([0] * 100), False, 1.0) == 'timed_out'
+    assert first_reason([-1] * 100, 1.0) == 'no_model'
+    assert first_reason([0] * 100, 1.0) is None
     for r in ('converged', 'no_model', 'timed_out', 'target_lost'):
         assert r in END_REASONS
 

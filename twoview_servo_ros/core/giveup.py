@@ -8,13 +8,14 @@ image stamps) in a row without one, the run ends:
 - ``target_lost`` if one had, and then none for ``give_up_s`` (the scene left the view, or
   the matches fell away).
 
-The same rule holds in the simulator (online, :class:`GiveUp`) and for a synthetic run
-(after the fact, :func:`end_reason`), so a run ends for the same named reason everywhere.
+The same rule, :class:`GiveUp`, runs in the controller (``core.servo.ServoLoop``), the
+synthetic loop, the sim evaluator and both sweeps, so a run ends for the same named reason
+everywhere.
 """
 from __future__ import annotations
 
 import math
-from typing import Iterable, Mapping, Optional
+from typing import Optional
 
 from .outcome import check_reason
 
@@ -52,16 +53,3 @@ class GiveUp:
     def without_model_s(self) -> float:
         """How long the current stretch without a model has lasted (0 with a model)."""
         return 0.0 if self.since is None else self._last - self.since
-
-
-def end_reason(rows: Iterable[Mapping], converged: bool,
-               give_up_s: float = DEFAULT_GIVE_UP_S) -> str:
-    """The end reason of a finished run from its rows (``t``, ``delta``)."""
-    if converged:
-        return 'converged'
-    g = GiveUp(give_up_s)
-    for r in rows:
-        why = g.update(float(r['t']), int(r['delta']) >= 0)
-        if why is not None:
-            return why
-    return 'timed_out'
