@@ -34,7 +34,6 @@ class ServoLoop:
         self.started = False
         self.end_reason = ''
         self._give_up = GiveUp(controller_cfg.give_up_s)
-        self._t_start: Optional[float] = None
 
     def _make(self) -> SwitchingController:
         return SwitchingController(self.controller_cfg, self.alpha_x, self.policy_cfg,
@@ -58,7 +57,6 @@ class ServoLoop:
         self.started = True
         self.end_reason = ''
         self._give_up = GiveUp(self.controller_cfg.give_up_s)
-        self._t_start = None
 
     def stop(self) -> None:
         self.started = False
@@ -81,11 +79,9 @@ class ServoLoop:
         """(v, w, servo-state dict, controller output or None before the start)."""
         if not self.started or self.end_reason:
             return 0.0, 0.0, self.state(g.stamp, None, 0.0, 0.0), None
-        if self._t_start is None:
-            self._t_start = g.stamp
         out = self.ctrl.step(g.stamp, g)
         v, w = (0.0, 0.0) if out.converged else (out.v, out.w)
-        lost = self._give_up.update(g.stamp - self._t_start, out.delta >= 0)
+        lost = self._give_up.update(g.stamp, out.delta >= 0)  # it counts from its own first frame
         if out.converged:
             self.end_reason = 'converged'
         elif lost:
