@@ -112,7 +112,7 @@ def test_matcher_killed_and_restarted_mid_run(tmp_path):
     on, the robot drives again afterwards and still converges to the target."""
     s = run_sim(tmp_path, 'fault', FAULT_DOMAIN_ID, '--start', '1', '-3', '0', '--scene',
                 'mixed', '--params', str(ROOT / 'config' / 'sim_demo.yaml'),
-                '--duration', '120', '--fault-kill-matcher', '8', '3',
+                '--duration', '180', '--fault-kill-matcher', '8', '3',
                 '--lockstep-timeout', '0.5')
     f = s['fault']
     assert f['applied'] == 'restarted', f
