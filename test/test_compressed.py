@@ -133,7 +133,7 @@ def compressed_twin(src: Path, dst: Path, kind: str, quality: int = 95) -> None:
                 continue
             img, rgb = R.decode_image(m.message)
             ns = M.header_stamp_ns(m.message)
-            msg = M.array_to_compressed_msg(img, rgb, ns, 'camera', kind, quality)
+            msg = M.array_to_compressed_msg(img, rgb, M.header(ns, 'camera'), kind, quality)
             w.write(R.IMAGE + R.COMPRESSED, m.stamp_ns, msg)
             if first:  # frame 0 was taken at the target pose (test_replay's recording)
                 w.write(R.TARGET + R.COMPRESSED, m.stamp_ns, msg)

@@ -118,8 +118,9 @@ def record_run(bag: Path, params: Path) -> list[dict]:
             w.add_topic(name, t, q)
         for i, img in enumerate(frames):
             ns = T0_NS + i * PERIOD_NS
-            w.write('/camera/image_raw', ns, M.array_to_image_msg(img, 'rgb8', ns, 'camera'))
-            w.write('/camera/camera_info', ns, M.camera_to_camera_info(CAM, ns, 'camera'))
+            h = M.header(ns, 'camera')
+            w.write('/camera/image_raw', ns, M.array_to_image_msg(img, 'rgb8', h))
+            w.write('/camera/camera_info', ns, M.camera_to_camera_info(CAM, h))
             w.write('/odom', ns, odom_msg(ns, pose(i)))
             m = matcher.match(img, True)
             data, fields = layouts.matches_to_cloud_bytes(m.current_px, m.target_px, m.score)

@@ -17,7 +17,7 @@ def debug_bag(path: Path, n: int = 6) -> None:
             img = np.zeros((120, 320, 3), np.uint8)
             cv2.circle(img, (20 + 40 * k, 60), 15, (255, 200, 0), -1)
             ns = 10**9 + k * 200_000_000
-            w.write('/two_view/debug_image', ns, M.array_to_image_msg(img, 'rgb8', ns))
+            w.write('/two_view/debug_image', ns, M.array_to_image_msg(img, 'rgb8', M.header(ns)))
 
 
 @pytest.mark.parametrize('suffix', ['.mp4', '.gif'])

@@ -1,7 +1,8 @@
 """Versioned layouts over standard ROS messages: the one place for each layout fact.
 
-Pure numpy (no rclpy): ``nodes.conversions`` (rclpy messages) and ``bag.messages`` (rosbags
-messages) are thin shells over these functions, so a layout is defined and validated once.
+Pure numpy (no rclpy): ``msg_codecs`` moves the fields of any message classes (rclpy's through
+``nodes.conversions``, rosbags' through ``bag.messages``) to and from these functions, so a
+layout is defined and validated once.
 
 Layouts
 -------
@@ -43,6 +44,7 @@ sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8, mono16 (and the 8UC1/8UC3/8U
 aliases) <-> numpy (H, W) or (H, W, C), row padding (step > width * bpp) honoured.
 
 sensor_msgs/CameraInfo: ``k`` (9, row-major) -> ``core.camera.PinholeCamera``.
+
 """
 from __future__ import annotations
 
@@ -54,8 +56,10 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from .core.camera import PinholeCamera
-from .core.outcome import END_REASONS, check_reason
+from .core.controllers import EPIPOLAR, HOMOGRAPHY, NO_MODEL
 from .core.geometry_types import TwoViewGeometry
+from .core.outcome import END_REASONS, check_reason
+from .core.servo import PHASES as _SERVO_PHASE_OF
 
 # ----------------------------------------------------------------------------------------------
 # Time
@@ -274,6 +278,11 @@ SERVO_STATE_V1_LEN = 16  # version 1: no end_code
 SERVO_STATE_DIMS: tuple[Dim, ...] = _dims([(f, 1) for f in SERVO_STATE_FIELDS])
 
 
+def state_reason(state: Mapping[str, Any] | Any) -> str:
+    """The ``reason`` of a servo state (mapping or object) that travels in a dim label."""
+    return str(_state_get(state, 'reason', '') or '')
+
+
 def state_dims(reason: str = '') -> list[Dim]:
     """``layout.dim`` for a servo-state message: the field labels, then the reason if any."""
     dims = list(SERVO_STATE_DIMS)
@@ -282,10 +291,12 @@ def state_dims(reason: str = '') -> list[Dim]:
     return dims
 
 
-# phase_code -> name. 'pre' is the orientation pre-phase 0 <= t <= T1 (eq. 6 / eq. 12),
+# phase_code -> name, the names ``core.servo`` gives its phases in first-use order (a test
+# pins the codes). 'pre' is the orientation pre-phase 0 <= t <= T1 (eq. 6 / eq. 12),
 # 'tracking' T1 < t <= T2 (eq. 4-5 / eq. 10-11), 'final' t > T2 (desired outputs at 0).
-SERVO_PHASES: tuple[str, ...] = ('idle', 'pre', 'tracking', 'final', 'stopped')
-DELTA_EPIPOLAR, DELTA_HOMOGRAPHY, DELTA_NONE = 1, 0, -1
+SERVO_PHASES: tuple[str, ...] = tuple(dict.fromkeys(_SERVO_PHASE_OF.values()))
+# ``delta``, the paper's switching variable, as the controller defines it
+DELTA_EPIPOLAR, DELTA_HOMOGRAPHY, DELTA_NONE = EPIPOLAR, HOMOGRAPHY, NO_MODEL
 _REQUIRED_FINITE = ('stamp', 't_servo', 'v', 'w')
 _OPTIONAL_NAN = ('e_cx', 'e_tx', 'e_cx_d', 'e_tx_d', 'h13', 'h33', 'h13_d', 'h33_d')
 

@@ -36,7 +36,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from ..core.frames import Pose2D, paper_to_ros
+from ..core.frames import Pose2D
 from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 from ..sim.world import CameraSpec, P3DXWorld
 from . import conversions as conv
@@ -44,7 +44,7 @@ from .common import Diagnostics, declare_with_descriptor, latest_only_qos, run_n
 
 POLL_S = 0.01
 ODOM_FRAME = 'odom'
-BASE_FRAME = 'base_link'
+BASE_FRAME = conv.BASE_FRAME
 CAMERA_FRAME = 'camera_optical_frame'
 
 
@@ -148,16 +148,9 @@ class SimNode(Node):
         self.diag.set_value('frames', self.frames)
 
     def _publish_odom(self, stamp) -> None:
-        X, Y, yaw = paper_to_ros(self.world.pose())
         v, w = self.world.twist()
-        msg = Odometry()
-        msg.header.stamp, msg.header.frame_id = stamp, ODOM_FRAME
-        msg.child_frame_id = BASE_FRAME
-        msg.pose.pose.position.x, msg.pose.pose.position.y = float(X), float(Y)
-        msg.pose.pose.orientation.z = math.sin(yaw / 2.0)
-        msg.pose.pose.orientation.w = math.cos(yaw / 2.0)
-        msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)
-        self.odom_pub.publish(msg)
+        self.odom_pub.publish(conv.odometry_to_msg(
+            self.world.pose(), v, w, Header(frame_id=ODOM_FRAME, stamp=stamp), BASE_FRAME))
 
     def _on_cmd(self, msg: Twist) -> None:
         v, w = conv.twist_from_msg(msg)

@@ -204,7 +204,6 @@ def read_run(path: str, need_images: bool) -> Recorded:
     ``need_images``: for a replay (camera frames needed; their pixels are not kept), else
     for a plot (servo/state needed).
     """
-    from ..core.frames import ros_to_paper
     rec = Recorded()
     with BagReader(path) as r:
         names = {k: topic_of(r, k) for k in (IMAGE, CAMERA_INFO, TARGET, CMD_VEL, STATE,
@@ -237,10 +236,7 @@ def read_run(path: str, need_images: bool) -> Recorded:
                 elif kind == GEOMETRY:
                     rec.geometries.append(M.geometry_from_msg(msg))
                 elif kind == ODOM:
-                    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-                    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y),
-                                     1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-                    rec.odom.append((M.header_stamp_ns(msg), ros_to_paper(p.x, p.y, yaw)))
+                    rec.odom.append((M.header_stamp_ns(msg), M.odometry_from_msg(msg)[0]))
             except ValueError as exc:
                 raise ReplayError(f'bag {path}: a {m.topic} message at {m.stamp_ns} ns is '
                                   f'malformed: {exc}') from exc

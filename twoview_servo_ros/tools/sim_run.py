@@ -60,7 +60,7 @@ import numpy as np
 from .. import cli_types as T
 from .. import report, stopping
 from ..core import params as core_params
-from ..core.frames import Pose2D, ros_to_paper
+from ..core.frames import Pose2D
 from ..core.giveup import DEFAULT_GIVE_UP_S, GiveUp
 from ..core.metrics import summarise
 from ..core.outcome import exit_code
@@ -292,11 +292,9 @@ class Evaluator:
         self.health[int(round(g.stamp * 1e9))] = (g.n_matches, g.f_inliers, g.h_inliers)
 
     def _on_odom(self, msg: Any) -> None:
-        st = msg.header.stamp
-        ns = st.sec * 1_000_000_000 + st.nanosec
-        q = msg.pose.pose.orientation
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-        pose = ros_to_paper(msg.pose.pose.position.x, msg.pose.pose.position.y, yaw)
+        from ..nodes import conversions as conv
+        ns = conv.header_stamp_ns(msg)
+        pose, _, _ = conv.odometry_from_msg(msg)
         self.odom[ns] = pose
         self.last_odom = (ns, pose)
 
