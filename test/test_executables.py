@@ -16,6 +16,9 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from twoview_servo_ros.layouts import parse_trigger_message  # noqa: E402
+from twoview_servo_ros.tools.sim_run import trigger_reply  # noqa: E402
+
 DOMAIN_ID = 102
 SIGINT_DOMAIN_ID = 161  # the driving-controller SIGINT test, its own graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,6 +30,8 @@ NODES = {
     'estimator_node': ('model_estimator', None),
     'controller_node': ('switching_controller', 'start'),
 }
+# the times each service's JSON answer carries (layouts.trigger_message)
+REPLY_TIMES = {'reset_to_start': ('sim_time_s',), 'capture_target': ('image_stamp_s',)}
 
 
 def child_env(domain_id: int = DOMAIN_ID) -> dict:
@@ -102,10 +107,13 @@ def test_node_in_graph(procs, probe, module):
     # again until one has; it must then succeed (the sim publishes at 10 Hz)
     end = time.monotonic() + 30.0
     while module == 'matcher_node' and not res.success and time.monotonic() < end:
-        assert 'no image' in res.message, res.message
+        assert 'no image' in parse_trigger_message(res.message)['text'], res.message
         time.sleep(0.5)
         res = call(probe, service, 20.0)
     assert res.success, res.message
+    _, reply = trigger_reply(service, res)  # the JSON message sim_run reads
+    for key in REPLY_TIMES.get(service, ()):
+        assert isinstance(reply[key], float) and math.isfinite(reply[key]), reply
 
 
 def test_sigint_exits_zero(procs):

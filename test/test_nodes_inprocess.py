@@ -25,6 +25,7 @@ from twoview_servo_ros.nodes.common import latest_only_qos, transient_local_qos 
 from twoview_servo_ros.nodes.controller_node import ControllerNode  # noqa: E402
 from twoview_servo_ros.nodes.estimator_node import EstimatorNode  # noqa: E402
 from twoview_servo_ros.nodes.matcher_node import MatcherNode  # noqa: E402
+from twoview_servo_ros.tools.sim_run import trigger_reply  # noqa: E402
 
 DOMAIN_ID = 101
 CAM = PinholeCamera.from_fov(60.0, 640, 480)
@@ -276,7 +277,9 @@ def test_target_from_file_and_capture_service(ctx, tmp_path):
         fut = cli.call_async(Trigger.Request())
         assert spin_until(ex, fut.done, 5.0)
         res = fut.result()
-        assert res.success and 'stamp 42.000000000' in res.message, res.message
+        ok, reply = trigger_reply('capture_target', res)  # the JSON sim_run reads
+        assert ok and reply['image_stamp_s'] == 42.0 and reply['features'] > 0, reply
+        assert reply['text'].startswith('target from image stamp 42.000000000'), reply
         assert matcher.diag.values['target_source'] == 'capture_target'
     finally:
         teardown(ex, matcher, probe.node)

@@ -45,10 +45,22 @@ aliases) <-> numpy (H, W) or (H, W, C), row padding (step > width * bpp) honoure
 
 sensor_msgs/CameraInfo: ``k`` (9, row-major) -> ``core.camera.PinholeCamera``.
 
+std_srvs/Trigger responses: ``message`` is a JSON object (``trigger_message``,
+  ``parse_trigger_message``) with a human-readable ``text`` and, by service:
+
+  - ``reset_to_start``, ``go_to_target`` (p3dx_sim): ``sim_time_s``, the simulated time of the
+    teleport (frames stamped after it show the new pose);
+  - ``capture_target`` (feature_matcher), on success: ``image_stamp_s``, the header stamp of the
+    image taught as the target, and ``features``, its feature count;
+  - ``start``, ``stop`` (switching_controller): ``text`` only.
+
+  A failure (``success`` false) carries ``text`` only. Times are float seconds, written in
+  full precision (JSON numbers, never NaN).
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 from typing import Any, Mapping, NamedTuple, Sequence
@@ -651,3 +663,33 @@ def matcher_input(arr: np.ndarray, encoding: str) -> tuple[np.ndarray, bool]:
     if a.dtype != np.uint8:
         a = (a.astype(np.float64) / 257.0).round().astype(np.uint8)
     return np.ascontiguousarray(a), encoding in RGB_ENCODINGS
+
+
+# ----------------------------------------------------------------------------------------------
+# std_srvs/Trigger responses
+
+TRIGGER_TEXT = 'text'
+
+
+def trigger_message(text: str, /, **fields: Any) -> str:
+    """A Trigger response ``message``: JSON ``{"text": text, **fields}``.
+
+    ``fields`` are JSON values (numbers, strings, booleans); a non-finite number raises
+    ``ValueError``, as does a field named ``text``.
+    """
+    if TRIGGER_TEXT in fields:
+        raise ValueError(f'{TRIGGER_TEXT!r} is the human-readable field, not a data field')
+    return json.dumps({TRIGGER_TEXT: str(text), **fields}, allow_nan=False)
+
+
+def parse_trigger_message(message: str) -> dict[str, Any]:
+    """Decode a Trigger response ``message`` of ``trigger_message``; ``ValueError`` unless it is
+    a JSON object with a string ``text``."""
+    try:
+        out = json.loads(message)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f'trigger response is not JSON ({exc}): {message!r}') from None
+    if not isinstance(out, dict) or not isinstance(out.get(TRIGGER_TEXT), str):
+        raise ValueError(f'trigger response must be a JSON object with a string '
+                         f'{TRIGGER_TEXT!r}, got {message!r}')
+    return out

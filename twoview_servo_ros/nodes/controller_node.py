@@ -45,6 +45,7 @@ from std_srvs.srv import Trigger
 from ..core import params
 from ..core.p3dx import VelocityLimits
 from ..core.servo import ServoLoop
+from ..layouts import trigger_message
 from . import conversions as conv
 from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
                      latest_only_qos, run_node, steady_clock, transient_local_qos)
@@ -138,7 +139,7 @@ class ControllerNode(Node):
     def _on_start(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         self._start()
-        response.success, response.message = True, 'servo started'
+        response.success, response.message = True, trigger_message('servo started')
         return response
 
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response
@@ -147,7 +148,7 @@ class ControllerNode(Node):
         self.publish_zero()
         self.diag.set_state(Diagnostics.OK, 'stopped by the stop service')
         self.get_logger().info('servo stopped')
-        response.success, response.message = True, 'servo stopped'
+        response.success, response.message = True, trigger_message('servo stopped')
         return response
 
     # -- output ------------------------------------------------------------------------------

@@ -3,7 +3,9 @@
 The target ("teach by showing") comes from, in order of precedence over time (the latest
 wins): the ``target_image_path`` parameter (read once at start with cv2.imread), the
 transient-local ``target/image`` topic, or the ``capture_target`` service (std_srvs/Trigger),
-which takes the newest current image as the target. The target's features are computed once.
+which takes the newest current image as the target (its JSON answer of
+``layouts.trigger_message`` holds the image's stamp ``image_stamp_s`` and its ``features``
+count). The target's features are computed once.
 A target taught by the file or the service is republished on the latched ``target/image``
 (its own echo is ignored), so a recorder, the debug image and a restarted matcher see it.
 
@@ -32,6 +34,7 @@ from std_srvs.srv import Trigger
 from .. import layouts
 from ..core import params
 from ..core.features import FeatureMatcher
+from ..layouts import trigger_message
 from . import conversions as conv
 from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
                      latest_only_qos, run_node, transient_local_qos)
@@ -144,17 +147,18 @@ class MatcherNode(Node):
     def _on_capture(self, request: Trigger.Request, response: Trigger.Response
                     ) -> Trigger.Response:
         if self.last_image is None:
-            response.success, response.message = False, 'no image received yet'
+            response.success, response.message = False, trigger_message('no image received yet')
             return response
         img, rgb, stamp = self.last_image
         try:
             n = self._set_target(img, rgb, 'capture_target', stamp)
         except ValueError as exc:
-            response.success, response.message = False, str(exc)
+            response.success, response.message = False, trigger_message(str(exc))
             return response
         # the stamp lets a caller check that the target is an image taken after some event
         response.success = True
-        response.message = f'target from image stamp {stamp:.9f} ({n} features)'
+        response.message = trigger_message(f'target from image stamp {stamp:.9f} ({n} features)',
+                                           image_stamp_s=stamp, features=int(n))
         return response
 
     def _rebuild(self, flat: dict) -> None:

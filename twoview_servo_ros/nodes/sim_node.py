@@ -7,7 +7,8 @@ at the origin: for evaluation only, never an input of the controller). Subscribe
 (Twist: ``linear.x`` = v, ``angular.z`` = w). Services (std_srvs/Trigger): ``reset_to_start``
 puts the robot at the start pose (``start_x``, ``start_z``, ``start_phi_deg``, paper frame),
 ``go_to_target`` at the target pose (0, 0, 0); both zero the command and answer with the
-simulated time so a caller can wait for the first frame taken after the move. After a move the
+simulated time (``sim_time_s`` in the JSON message of ``layouts.trigger_message``) so a caller
+can wait for the first frame taken after the move. After a move the
 robot is HELD at rest: the clock advances and frames are published but the physics is not
 stepped until the first nonzero cmd_vel. A robot at rest with a zero command stays at rest
 anyway; holding it also removes the contact solver's slow creep, so the time a caller takes
@@ -37,6 +38,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ..core.frames import Pose2D
+from ..layouts import trigger_message
 from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 from ..sim.world import CameraSpec, P3DXWorld
 from . import conversions as conv
@@ -185,8 +187,9 @@ class SimNode(Node):
         self.hold = True
         response.success = True
         # frames published after this simulated time show the new pose
-        response.message = f'{what} at sim time {self.sim_time:.9f}'
-        self.get_logger().info(response.message)
+        text = f'{what} at sim time {self.sim_time:.9f}'
+        response.message = trigger_message(text, sim_time_s=self.sim_time)
+        self.get_logger().info(text)
         return response
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response

@@ -46,7 +46,6 @@ import json
 import logging
 import math
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -67,11 +66,11 @@ from ..core.outcome import exit_code
 from ..core.params import default_params_path
 from ..core.synthetic import SCENES  # the rendered worlds bear the same names (a test)
 from ..dds import apply_one_host_profile
+from ..layouts import parse_trigger_message
 
 log = logging.getLogger('twoview_servo_ros.sim')  # also when run as __main__
 
 CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
-_FLOAT = r'([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)'
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -340,7 +339,8 @@ class Evaluator:
                 return
 
     def call(self, name: str, timeout_s: float, interruptible: bool = True
-             ) -> tuple[bool, str]:
+             ) -> tuple[bool, dict[str, Any]]:
+        """Call the Trigger service ``name``: (success, its JSON message decoded)."""
         cli = self.clients[name]
         end = time.monotonic() + timeout_s
         while not cli.service_is_ready():
@@ -354,8 +354,7 @@ class Evaluator:
             if time.monotonic() > end:
                 raise TimeoutError(f'service {name!r} did not answer within {timeout_s:g} s')
             self.exec.spin_once(timeout_sec=0.05)
-        res = fut.result()
-        return bool(res.success), str(res.message)
+        return trigger_reply(name, fut.result())
 
     def close(self) -> None:
         try:
@@ -364,11 +363,21 @@ class Evaluator:
             self.rclpy.try_shutdown(context=self.ctx)
 
 
-def _stamp_in(message: str, what: str) -> float:
-    m = re.search(what + r'\s+' + _FLOAT, message)
-    if not m:
-        raise RuntimeError(f'cannot read a time from {message!r}')
-    return float(m.group(1))
+def trigger_reply(name: str, response: Any) -> tuple[bool, dict[str, Any]]:
+    """A std_srvs/Trigger response -> (success, message decoded by
+    ``layouts.parse_trigger_message``); ``RuntimeError`` names the service if it is not."""
+    try:
+        return bool(response.success), parse_trigger_message(str(response.message))
+    except ValueError as exc:
+        raise RuntimeError(f'service {name!r}: {exc}') from None
+
+
+def _time_in(reply: dict[str, Any], key: str) -> float:
+    """The time ``key`` (float seconds) of a Trigger reply; ``RuntimeError`` if absent."""
+    t = reply.get(key)
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+        raise RuntimeError(f'the reply {reply!r} has no time {key!r}')
+    return float(t)
 
 
 def teach_and_place(ev: Evaluator, timeout_s: float) -> tuple[float, float]:
@@ -378,19 +387,19 @@ def teach_and_place(ev: Evaluator, timeout_s: float) -> tuple[float, float]:
     (``twoview-servo replay --target-stamp`` finds the target in a recording by it).
     """
     ok, msg = ev.call('go_to_target', timeout_s)
-    t_target = _stamp_in(msg, 'sim time')
+    t_target = _time_in(msg, 'sim_time_s')
     end = time.monotonic() + timeout_s
     while True:  # the target must be an image rendered after the move
         ok, msg = ev.call('capture_target', timeout_s)
-        if ok and _stamp_in(msg, 'image stamp') > t_target + 1e-9:
+        if ok and _time_in(msg, 'image_stamp_s') > t_target + 1e-9:
             break
         if time.monotonic() > end:
-            raise TimeoutError(f'no target image after the move: {msg}')
+            raise TimeoutError(f'no target image after the move: {msg["text"]}')
         ev.spin(0.1)
-    log.info(f'target: {msg}')
-    t_image = _stamp_in(msg, 'image stamp')
+    log.info(f'target: {msg["text"]}')
+    t_image = _time_in(msg, 'image_stamp_s')
     ok, msg = ev.call('reset_to_start', timeout_s)
-    t_reset = _stamp_in(msg, 'sim time')
+    t_reset = _time_in(msg, 'sim_time_s')
     while not any(s['stamp'] > t_reset + 1e-9 for s in ev.states[-5:]):
         if time.monotonic() > end:
             raise TimeoutError('the controller never answered a frame at the start pose')
@@ -399,7 +408,7 @@ def teach_and_place(ev: Evaluator, timeout_s: float) -> tuple[float, float]:
     ev.recording = True
     ok, msg = ev.call('start', timeout_s)
     if not ok:
-        raise RuntimeError(f'start failed: {msg}')
+        raise RuntimeError(f'start failed: {msg["text"]}')
     log.info(f'servo started (reset at sim time {t_reset:.2f} s)')
     return t_reset, t_image
 
