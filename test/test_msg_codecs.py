@@ -140,7 +140,8 @@ def test_both_modules_bind_every_codec_of_the_one_table() -> None:
               if not n.startswith('_')}
     assert public == set(msg_codecs.CODEC_NAMES)
     covered = {c[1] for c in CASES} | {c[3] for c in CASES}
-    stamps = {'stamp_to_sec', 'sec_to_stamp', 'header', 'header_stamp_ns'}
+    stamps = {'stamp_to_sec', 'sec_to_stamp', 'stamp_to_ns', 'ns_to_stamp', 'header',
+              'header_stamp_ns'}
     assert covered | stamps == public, public - covered - stamps
     for mod in (C, M):
         for name in msg_codecs.CODEC_NAMES:
@@ -154,6 +155,8 @@ def test_stamps_and_headers_agree() -> None:
         assert (st.sec, st.nanosec) == (2, 500_000_000) and mod.stamp_to_sec(st) == 2.5
         h = mod.header(T_NS, 'x')
         assert (h.stamp.sec, h.stamp.nanosec, h.frame_id) == (1_700_000_123, 456_789_012, 'x')
+        assert mod.stamp_to_ns(h.stamp) == T_NS and mod.stamp_to_ns(mod.ns_to_stamp(T_NS)) == T_NS
+        assert mod.stamp_to_sec(mod.ns_to_stamp(2_500_000_000)) == 2.5
         with pytest.raises(ValueError, match='finite'):
             mod.sec_to_stamp(float('nan'))
     # a header of the other library is rebuilt, not stored as a foreign object

@@ -5,7 +5,8 @@ messages through a ``MessageTypes`` backend: ``nodes.conversions`` binds it to t
 classes, ``bag.messages`` to the rosbags (Jazzy typestore) classes. A codec cannot differ
 between the two, and a test serialises both to CDR and compares the bytes. The layouts
 themselves (field order, versions, validation) live in ``layouts``; stamps are converted here
-only (``stamp_to_sec``, ``sec_to_stamp``, ``header``, ``header_stamp_ns``).
+only (``stamp_to_sec``, ``sec_to_stamp``, ``stamp_to_ns``, ``ns_to_stamp``, ``header``,
+``header_stamp_ns``).
 
 Every encoder builds its message with all fields given (rosbags classes have no defaults) and
 takes the header as a message of the same backend (``None`` is a zero stamp and an empty
@@ -42,7 +43,7 @@ BASE_FRAME = 'base_link'
 # The public codecs: each adapter module (``nodes.conversions``, ``bag.messages``) binds
 # exactly these names to its ``Codecs`` instance (a test checks it).
 CODEC_NAMES: tuple[str, ...] = (
-    'stamp_to_sec', 'sec_to_stamp', 'header', 'header_stamp_ns',
+    'stamp_to_sec', 'sec_to_stamp', 'stamp_to_ns', 'ns_to_stamp', 'header', 'header_stamp_ns',
     'image_msg_to_array', 'array_to_image_msg', 'compressed_msg_to_array',
     'array_to_compressed_msg', 'camera_info_to_camera', 'camera_to_camera_info',
     'geometry_to_msg', 'geometry_from_msg', 'state_to_msg', 'state_from_msg',
@@ -90,15 +91,22 @@ class Codecs:
         sec, nsec = layouts.sec_to_stamp(t)
         return self.types.cls(TIME)(sec=sec, nanosec=nsec)
 
+    def stamp_to_ns(self, stamp: Any) -> int:
+        """builtin_interfaces/Time -> integer nanoseconds."""
+        return layouts.stamp_to_ns(stamp.sec, stamp.nanosec)
+
+    def ns_to_stamp(self, ns: int) -> Any:
+        """Integer nanoseconds -> builtin_interfaces/Time."""
+        sec, nsec = layouts.ns_to_stamp(ns)
+        return self.types.cls(TIME)(sec=sec, nanosec=nsec)
+
     def header(self, stamp_ns: int = 0, frame_id: str = '') -> Any:
         """std_msgs/Header with the stamp from integer nanoseconds."""
-        sec, nsec = layouts.ns_to_stamp(stamp_ns)
-        return self.types.cls(HEADER)(stamp=self.types.cls(TIME)(sec=sec, nanosec=nsec),
-                                      frame_id=str(frame_id))
+        return self.types.cls(HEADER)(stamp=self.ns_to_stamp(stamp_ns), frame_id=str(frame_id))
 
     def header_stamp_ns(self, msg: Any) -> int:
         """Return the header stamp of a stamped message, integer nanoseconds."""
-        return layouts.stamp_to_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        return self.stamp_to_ns(msg.header.stamp)
 
     def _header(self, header: Any) -> Any:
         """A header of this backend: ``None`` -> zero; another backend's -> rebuilt."""
@@ -106,8 +114,7 @@ class Codecs:
             return self.header()
         if isinstance(header, self.types.cls(HEADER)):
             return header
-        st = header.stamp
-        return self.header(layouts.stamp_to_ns(st.sec, st.nanosec), header.frame_id)
+        return self.header(self.stamp_to_ns(header.stamp), header.frame_id)
 
     # -- sensor_msgs/Image, CompressedImage, CameraInfo -----------------------------------
     def image_msg_to_array(self, msg: Any, max_pixels: int = layouts.DEFAULT_MAX_PIXELS

@@ -46,6 +46,8 @@ CODECS = Codecs(RosbagsTypes())
 
 stamp_to_sec = CODECS.stamp_to_sec
 sec_to_stamp = CODECS.sec_to_stamp
+stamp_to_ns = CODECS.stamp_to_ns
+ns_to_stamp = CODECS.ns_to_stamp
 header = CODECS.header
 header_stamp_ns = CODECS.header_stamp_ns
 image_msg_to_array = CODECS.image_msg_to_array

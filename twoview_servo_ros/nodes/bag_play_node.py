@@ -37,6 +37,7 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosgraph_msgs.msg import Clock
 
 from ..bag import BagError, BagReader
+from . import conversions as conv
 from .bag_record_node import message_class
 from .common import declare_with_descriptor, run_node
 
@@ -148,9 +149,7 @@ class BagPlayNode(Node):
         """Publish /clock at ``ns`` unless that would step it back (within one pass)."""
         if self.clock_pub is None or ns <= self._last_clock:
             return
-        msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(int(ns), 1_000_000_000)
-        self.clock_pub.publish(msg)
+        self.clock_pub.publish(Clock(clock=conv.ns_to_stamp(ns)))
         self._last_clock = int(ns)
 
     def _wait_until(self, wall_target: float, wall0: float, bag0: int, next_ns: int) -> bool:

@@ -38,10 +38,6 @@ from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest
 DEBUG_IMAGES_KEPT = 4  # current images kept to pair with their matches (by stamp)
 
 
-def _ns(stamp) -> int:
-    return layouts.stamp_to_ns(stamp.sec, stamp.nanosec)
-
-
 _DEFAULT_CAMERA = PinholeCamera()
 
 
@@ -150,7 +146,7 @@ class DebugView:
             self.subs, self.images, self.target, self.state = [], {}, None, None
 
     def _on_image(self, msg: Image | CompressedImage) -> None:
-        self.images[_ns(msg.header.stamp)] = msg
+        self.images[conv.header_stamp_ns(msg)] = msg
         while len(self.images) > DEBUG_IMAGES_KEPT:
             del self.images[min(self.images)]
 
@@ -169,7 +165,7 @@ class DebugView:
         t = conv.stamp_to_sec(header.stamp)
         if t - self.last_stamp < 1.0 / self.node.debug_max_hz and t >= self.last_stamp:
             return
-        img = self.images.get(_ns(header.stamp))
+        img = self.images.get(conv.stamp_to_ns(header.stamp))
         if img is None or self.target is None:
             return
         d = self.node.diag

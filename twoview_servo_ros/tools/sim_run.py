@@ -298,7 +298,8 @@ class Evaluator:
         self.last_odom = (ns, pose)
 
     def _on_clock(self, msg: Any) -> None:
-        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        from ..nodes import conversions as conv
+        ns = conv.stamp_to_ns(msg.clock)
         self.clock_wall[ns] = time.monotonic()
         self.last_clock_ns = ns
 
@@ -311,8 +312,8 @@ class Evaluator:
             self.latencies_ms.append(1e3 * (time.monotonic() - t_frame))
 
     def _on_image(self, msg: Any) -> None:
-        st = msg.header.stamp
-        self.images[st.sec * 1_000_000_000 + st.nanosec] = msg
+        from ..nodes import conversions as conv
+        self.images[conv.header_stamp_ns(msg)] = msg
         while len(self.images) > 20:
             del self.images[min(self.images)]
 
