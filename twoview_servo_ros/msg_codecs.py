@@ -58,6 +58,9 @@ class MessageTypes(Protocol):
     def cls(self, msgtype: str) -> Any:
         """The message class of ``'pkg/msg/Name'``."""
 
+    def new(self, msgtype: str, **fields: Any) -> Any:
+        """A message of ``'pkg/msg/Name'`` with every field given."""
+
     def uint8_seq(self, data: bytes) -> Any:
         """``uint8[]`` field value holding ``data``."""
 
@@ -89,7 +92,7 @@ class Codecs:
     def sec_to_stamp(self, t: float) -> Any:
         """Float seconds -> builtin_interfaces/Time (``ValueError`` if not finite)."""
         sec, nsec = layouts.sec_to_stamp(t)
-        return self.types.cls(TIME)(sec=sec, nanosec=nsec)
+        return self.types.new(TIME, sec=sec, nanosec=nsec)
 
     def stamp_to_ns(self, stamp: Any) -> int:
         """builtin_interfaces/Time -> integer nanoseconds."""
@@ -98,11 +101,11 @@ class Codecs:
     def ns_to_stamp(self, ns: int) -> Any:
         """Integer nanoseconds -> builtin_interfaces/Time."""
         sec, nsec = layouts.ns_to_stamp(ns)
-        return self.types.cls(TIME)(sec=sec, nanosec=nsec)
+        return self.types.new(TIME, sec=sec, nanosec=nsec)
 
     def header(self, stamp_ns: int = 0, frame_id: str = '') -> Any:
         """std_msgs/Header with the stamp from integer nanoseconds."""
-        return self.types.cls(HEADER)(stamp=self.ns_to_stamp(stamp_ns), frame_id=str(frame_id))
+        return self.types.new(HEADER, stamp=self.ns_to_stamp(stamp_ns), frame_id=str(frame_id))
 
     def header_stamp_ns(self, msg: Any) -> int:
         """Return the header stamp of a stamped message, integer nanoseconds."""
@@ -130,8 +133,8 @@ class Codecs:
     def array_to_image_msg(self, arr: np.ndarray, encoding: str, header: Any = None) -> Any:
         """Numpy image, (H, W) or (H, W, C), -> sensor_msgs/Image with packed rows."""
         f = layouts.array_to_image_fields(arr, encoding)
-        return self.types.cls(IMAGE)(
-            header=self._header(header), height=f['height'], width=f['width'],
+        return self.types.new(
+            IMAGE, header=self._header(header), height=f['height'], width=f['width'],
             encoding=f['encoding'], is_bigendian=f['is_bigendian'], step=f['step'],
             data=self.types.uint8_seq(f['data']))
 
@@ -144,8 +147,8 @@ class Codecs:
                                 kind: str = 'jpeg', quality: int = 90) -> Any:
         """uint8 image -> sensor_msgs/CompressedImage (``kind`` jpeg or png)."""
         fmt, data = compressed_image.encode(arr, rgb, kind, quality)
-        return self.types.cls(COMPRESSED_IMAGE)(header=self._header(header), format=fmt,
-                                                data=self.types.uint8_seq(data))
+        return self.types.new(COMPRESSED_IMAGE, header=self._header(header), format=fmt,
+                              data=self.types.uint8_seq(data))
 
     def camera_info_to_camera(self, msg: Any) -> PinholeCamera:
         """sensor_msgs/CameraInfo -> PinholeCamera from ``k``; ``ValueError`` if
@@ -155,21 +158,21 @@ class Codecs:
     def camera_to_camera_info(self, cam: PinholeCamera, header: Any = None) -> Any:
         """PinholeCamera -> sensor_msgs/CameraInfo (plumb_bob, no distortion, P = [K | 0])."""
         k, r, p = layouts.camera_to_k_p(cam)
-        roi = self.types.cls('sensor_msgs/msg/RegionOfInterest')(
-            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-        return self.types.cls(CAMERA_INFO)(
-            header=self._header(header), height=int(cam.height), width=int(cam.width),
-            distortion_model='plumb_bob', d=self.types.float64_seq(np.zeros(5)), k=k, r=r,
-            p=p, binning_x=0, binning_y=0, roi=roi)
+        roi = self.types.new('sensor_msgs/msg/RegionOfInterest', x_offset=0, y_offset=0,
+                             height=0, width=0, do_rectify=False)
+        return self.types.new(
+            CAMERA_INFO, header=self._header(header), height=int(cam.height),
+            width=int(cam.width), distortion_model='plumb_bob',
+            d=self.types.float64_seq(np.zeros(5)), k=k, r=r, p=p, binning_x=0, binning_y=0,
+            roi=roi)
 
     # -- std_msgs/Float64MultiArray layouts (two_view/geometry, servo/state) --------------
     def _multiarray(self, data: np.ndarray, dims: Any) -> Any:
-        dim_t = self.types.cls('std_msgs/msg/MultiArrayDimension')
-        layout = self.types.cls('std_msgs/msg/MultiArrayLayout')(
-            dim=[dim_t(label=lab, size=int(n), stride=int(st)) for lab, n, st in dims],
-            data_offset=0)
-        return self.types.cls(FLOAT64_MULTI_ARRAY)(layout=layout,
-                                                   data=self.types.float64_seq(data))
+        new = self.types.new
+        layout = new('std_msgs/msg/MultiArrayLayout', data_offset=0, dim=[
+            new('std_msgs/msg/MultiArrayDimension', label=lab, size=int(n), stride=int(st))
+            for lab, n, st in dims])
+        return new(FLOAT64_MULTI_ARRAY, layout=layout, data=self.types.float64_seq(data))
 
     @staticmethod
     def _payload(msg: Any) -> tuple[np.ndarray, str]:
@@ -215,11 +218,11 @@ class Codecs:
         """
         data, fields = layouts.matches_to_cloud_bytes(cur, tgt, score)
         n = len(data) // layouts.MATCHES_POINT_STEP
-        pf = self.types.cls('sensor_msgs/msg/PointField')
-        return self.types.cls(POINT_CLOUD2)(
-            header=self._header(header), height=1, width=n,
-            fields=[pf(name=f.name, offset=f.offset, datatype=f.datatype, count=f.count)
-                    for f in fields],
+        new = self.types.new
+        return new(
+            POINT_CLOUD2, header=self._header(header), height=1, width=n,
+            fields=[new('sensor_msgs/msg/PointField', name=f.name, offset=f.offset,
+                        datatype=f.datatype, count=f.count) for f in fields],
             is_bigendian=False, point_step=layouts.MATCHES_POINT_STEP,
             row_step=layouts.MATCHES_POINT_STEP * n, data=self.types.uint8_seq(data),
             is_dense=True)
@@ -231,9 +234,9 @@ class Codecs:
 
     # -- geometry_msgs/Twist, TwistStamped (cmd_vel) --------------------------------------
     def _twist(self, v: float, w: float) -> Any:
-        vec = self.types.cls('geometry_msgs/msg/Vector3')
-        return self.types.cls(TWIST)(linear=vec(x=float(v), y=0.0, z=0.0),
-                                     angular=vec(x=0.0, y=0.0, z=float(w)))
+        new, vec = self.types.new, 'geometry_msgs/msg/Vector3'
+        return new(TWIST, linear=new(vec, x=float(v), y=0.0, z=0.0),
+                   angular=new(vec, x=0.0, y=0.0, z=float(w)))
 
     def twist_to_msg(self, v: float, w: float, stamped: bool = False,
                      header: Any = None) -> Any:
@@ -246,7 +249,7 @@ class Codecs:
         twist = self._twist(v, w)
         if not stamped:
             return twist
-        return self.types.cls(TWIST_STAMPED)(header=self._header(header), twist=twist)
+        return self.types.new(TWIST_STAMPED, header=self._header(header), twist=twist)
 
     def twist_from_msg(self, msg: Any) -> tuple[float, float]:
         """Twist or TwistStamped -> (v, w) = (linear.x, angular.z)."""
@@ -259,9 +262,10 @@ class Codecs:
         X = z, Y = -x, yaw = phi about Z)."""
         X, Y, yaw = paper_to_ros(Pose2D(*pose))
         qx, qy, qz, qw = _yaw_quaternion(yaw)
-        return self.types.cls('geometry_msgs/msg/Pose')(
-            position=self.types.cls('geometry_msgs/msg/Point')(x=float(X), y=float(Y), z=0.0),
-            orientation=self.types.cls('geometry_msgs/msg/Quaternion')(x=qx, y=qy, z=qz, w=qw))
+        new = self.types.new
+        return new('geometry_msgs/msg/Pose',
+                   position=new('geometry_msgs/msg/Point', x=float(X), y=float(Y), z=0.0),
+                   orientation=new('geometry_msgs/msg/Quaternion', x=qx, y=qy, z=qz, w=qw))
 
     @staticmethod
     def _paper_pose(pose_msg: Any) -> Pose2D:
@@ -273,7 +277,7 @@ class Codecs:
     def pose_to_msg(self, pose: Pose2D, header: Any = None) -> Any:
         """A paper-frame pose (x, z, phi) -> PoseStamped (in ``TARGET_FRAME`` for
         servo/pose)."""
-        return self.types.cls(POSE_STAMPED)(header=self._header(header), pose=self._pose(pose))
+        return self.types.new(POSE_STAMPED, header=self._header(header), pose=self._pose(pose))
 
     def pose_from_msg(self, msg: Any) -> Pose2D:
         """PoseStamped -> paper-frame Pose2D."""
@@ -283,13 +287,13 @@ class Codecs:
                         child_frame_id: str = BASE_FRAME) -> Any:
         """Paper-frame pose and body velocities (v, w) -> nav_msgs/Odometry (zero
         covariances; ``twist.twist`` in ``child_frame_id``)."""
-        cov = self.types.cls('geometry_msgs/msg/PoseWithCovariance')(
-            pose=self._pose(pose), covariance=np.zeros(36))
-        twist = self.types.cls('geometry_msgs/msg/TwistWithCovariance')(
-            twist=self._twist(v, w), covariance=np.zeros(36))
-        return self.types.cls(ODOMETRY)(header=self._header(header),
-                                        child_frame_id=str(child_frame_id), pose=cov,
-                                        twist=twist)
+        new = self.types.new
+        cov = new('geometry_msgs/msg/PoseWithCovariance', pose=self._pose(pose),
+                  covariance=np.zeros(36))
+        twist = new('geometry_msgs/msg/TwistWithCovariance', twist=self._twist(v, w),
+                    covariance=np.zeros(36))
+        return new(ODOMETRY, header=self._header(header), child_frame_id=str(child_frame_id),
+                   pose=cov, twist=twist)
 
     def odometry_from_msg(self, msg: Any) -> tuple[Pose2D, float, float]:
         """nav_msgs/Odometry -> (paper-frame Pose2D, v, w); the stamp is

@@ -33,6 +33,9 @@ class RosbagsTypes:
             c = self._classes[msgtype] = typestore().types[msgtype]
         return c
 
+    def new(self, msgtype: str, **fields: Any) -> Any:
+        return self.cls(msgtype)(**fields)
+
     @staticmethod
     def uint8_seq(data: bytes) -> np.ndarray:
         return np.frombuffer(data, np.uint8)

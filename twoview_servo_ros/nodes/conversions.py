@@ -30,9 +30,18 @@ class RclpyTypes:
             c = self._classes[msgtype] = getattr(importlib.import_module(f'{pkg}.msg'), name)
         return c
 
+    def new(self, msgtype: str, **fields: Any) -> Any:
+        data = fields.pop('data', None)
+        msg = self.cls(msgtype)(**fields)
+        if data is not None:
+            # set after construction: the generated constructor would copy a payload twice
+            # (array(typecode, data), then its setter); the setter copies it once
+            msg.data = data
+        return msg
+
     @staticmethod
     def uint8_seq(data: bytes) -> bytes:
-        return data  # the generated constructor copies bytes into array('B') in one go
+        return data
 
     @staticmethod
     def float64_seq(values: np.ndarray) -> array.array:
