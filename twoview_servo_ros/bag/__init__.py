@@ -1,7 +1,7 @@
 """rosbag2 recording and reading without rclpy (``rosbags``, ROS 2 Jazzy types).
 
 ``io``: ``BagWriter``, ``BagReader``, ``BagError``; ``messages``: rosbags message objects
-<-> numpy through ``twoview_servo_ros.layouts``.
+<-> numpy, the codecs of ``twoview_servo_ros.msg_codecs`` bound to the rosbags classes.
 """
 from .io import (
     BagError,
