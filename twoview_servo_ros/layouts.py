@@ -1,7 +1,8 @@
 """Versioned layouts over standard ROS messages: the one place for each layout fact.
 
-Pure numpy (no rclpy): ``nodes.conversions`` (rclpy messages) and ``bag.messages`` (rosbags
-messages) are thin shells over these functions, so a layout is defined and validated once.
+Pure numpy (no rclpy): ``msg_codecs`` moves the fields of any message classes (rclpy's through
+``nodes.conversions``, rosbags' through ``bag.messages``) to and from these functions, so a
+layout is defined and validated once.
 
 Layouts
 -------
@@ -43,10 +44,23 @@ sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8, mono16 (and the 8UC1/8UC3/8U
 aliases) <-> numpy (H, W) or (H, W, C), row padding (step > width * bpp) honoured.
 
 sensor_msgs/CameraInfo: ``k`` (9, row-major) -> ``core.camera.PinholeCamera``.
+
+std_srvs/Trigger responses: ``message`` is a JSON object (``trigger_message``,
+  ``parse_trigger_message``) with a human-readable ``text`` and, by service:
+
+  - ``reset_to_start``, ``go_to_target`` (p3dx_sim): ``sim_time_s``, the simulated time of the
+    teleport (frames stamped after it show the new pose);
+  - ``capture_target`` (feature_matcher), on success: ``image_stamp_s``, the header stamp of the
+    image taught as the target, and ``features``, its feature count;
+  - ``start``, ``stop`` (switching_controller): ``text`` only.
+
+  A failure (``success`` false) carries ``text`` only. Times are float seconds, written in
+  full precision (JSON numbers, never NaN).
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 from typing import Any, Mapping, NamedTuple, Sequence
@@ -54,8 +68,10 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from .core.camera import PinholeCamera
-from .core.outcome import END_REASONS, check_reason
+from .core.controllers import EPIPOLAR, HOMOGRAPHY, NO_MODEL
 from .core.geometry_types import TwoViewGeometry
+from .core.outcome import END_REASONS, check_reason
+from .core.servo import PHASES as _SERVO_PHASE_OF
 
 # ----------------------------------------------------------------------------------------------
 # Time
@@ -274,6 +290,11 @@ SERVO_STATE_V1_LEN = 16  # version 1: no end_code
 SERVO_STATE_DIMS: tuple[Dim, ...] = _dims([(f, 1) for f in SERVO_STATE_FIELDS])
 
 
+def state_reason(state: Mapping[str, Any] | Any) -> str:
+    """The ``reason`` of a servo state (mapping or object) that travels in a dim label."""
+    return str(_state_get(state, 'reason', '') or '')
+
+
 def state_dims(reason: str = '') -> list[Dim]:
     """``layout.dim`` for a servo-state message: the field labels, then the reason if any."""
     dims = list(SERVO_STATE_DIMS)
@@ -282,10 +303,12 @@ def state_dims(reason: str = '') -> list[Dim]:
     return dims
 
 
-# phase_code -> name. 'pre' is the orientation pre-phase 0 <= t <= T1 (eq. 6 / eq. 12),
+# phase_code -> name, the names ``core.servo`` gives its phases in first-use order (a test
+# pins the codes). 'pre' is the orientation pre-phase 0 <= t <= T1 (eq. 6 / eq. 12),
 # 'tracking' T1 < t <= T2 (eq. 4-5 / eq. 10-11), 'final' t > T2 (desired outputs at 0).
-SERVO_PHASES: tuple[str, ...] = ('idle', 'pre', 'tracking', 'final', 'stopped')
-DELTA_EPIPOLAR, DELTA_HOMOGRAPHY, DELTA_NONE = 1, 0, -1
+SERVO_PHASES: tuple[str, ...] = tuple(dict.fromkeys(_SERVO_PHASE_OF.values()))
+# ``delta``, the paper's switching variable, as the controller defines it
+DELTA_EPIPOLAR, DELTA_HOMOGRAPHY, DELTA_NONE = EPIPOLAR, HOMOGRAPHY, NO_MODEL
 _REQUIRED_FINITE = ('stamp', 't_servo', 'v', 'w')
 _OPTIONAL_NAN = ('e_cx', 'e_tx', 'e_cx_d', 'e_tx_d', 'h13', 'h33', 'h13_d', 'h33_d')
 
@@ -640,3 +663,33 @@ def matcher_input(arr: np.ndarray, encoding: str) -> tuple[np.ndarray, bool]:
     if a.dtype != np.uint8:
         a = (a.astype(np.float64) / 257.0).round().astype(np.uint8)
     return np.ascontiguousarray(a), encoding in RGB_ENCODINGS
+
+
+# ----------------------------------------------------------------------------------------------
+# std_srvs/Trigger responses
+
+TRIGGER_TEXT = 'text'
+
+
+def trigger_message(text: str, /, **fields: Any) -> str:
+    """A Trigger response ``message``: JSON ``{"text": text, **fields}``.
+
+    ``fields`` are JSON values (numbers, strings, booleans); a non-finite number raises
+    ``ValueError``, as does a field named ``text``.
+    """
+    if TRIGGER_TEXT in fields:
+        raise ValueError(f'{TRIGGER_TEXT!r} is the human-readable field, not a data field')
+    return json.dumps({TRIGGER_TEXT: str(text), **fields}, allow_nan=False)
+
+
+def parse_trigger_message(message: str) -> dict[str, Any]:
+    """Decode a Trigger response ``message`` of ``trigger_message``; ``ValueError`` unless it is
+    a JSON object with a string ``text``."""
+    try:
+        out = json.loads(message)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f'trigger response is not JSON ({exc}): {message!r}') from None
+    if not isinstance(out, dict) or not isinstance(out.get(TRIGGER_TEXT), str):
+        raise ValueError(f'trigger response must be a JSON object with a string '
+                         f'{TRIGGER_TEXT!r}, got {message!r}')
+    return out

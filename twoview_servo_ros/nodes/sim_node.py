@@ -7,7 +7,8 @@ at the origin: for evaluation only, never an input of the controller). Subscribe
 (Twist: ``linear.x`` = v, ``angular.z`` = w). Services (std_srvs/Trigger): ``reset_to_start``
 puts the robot at the start pose (``start_x``, ``start_z``, ``start_phi_deg``, paper frame),
 ``go_to_target`` at the target pose (0, 0, 0); both zero the command and answer with the
-simulated time so a caller can wait for the first frame taken after the move. After a move the
+simulated time (``sim_time_s`` in the JSON message of ``layouts.trigger_message``) so a caller
+can wait for the first frame taken after the move. After a move the
 robot is HELD at rest: the clock advances and frames are published but the physics is not
 stepped until the first nonzero cmd_vel. A robot at rest with a zero command stays at rest
 anyway; holding it also removes the contact solver's slow creep, so the time a caller takes
@@ -36,7 +37,8 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from ..core.frames import Pose2D, paper_to_ros
+from ..core.frames import Pose2D
+from ..layouts import trigger_message
 from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 from ..sim.world import CameraSpec, P3DXWorld
 from . import conversions as conv
@@ -44,7 +46,7 @@ from .common import Diagnostics, declare_with_descriptor, latest_only_qos, run_n
 
 POLL_S = 0.01
 ODOM_FRAME = 'odom'
-BASE_FRAME = 'base_link'
+BASE_FRAME = conv.BASE_FRAME
 CAMERA_FRAME = 'camera_optical_frame'
 
 
@@ -148,16 +150,9 @@ class SimNode(Node):
         self.diag.set_value('frames', self.frames)
 
     def _publish_odom(self, stamp) -> None:
-        X, Y, yaw = paper_to_ros(self.world.pose())
         v, w = self.world.twist()
-        msg = Odometry()
-        msg.header.stamp, msg.header.frame_id = stamp, ODOM_FRAME
-        msg.child_frame_id = BASE_FRAME
-        msg.pose.pose.position.x, msg.pose.pose.position.y = float(X), float(Y)
-        msg.pose.pose.orientation.z = math.sin(yaw / 2.0)
-        msg.pose.pose.orientation.w = math.cos(yaw / 2.0)
-        msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)
-        self.odom_pub.publish(msg)
+        self.odom_pub.publish(conv.odometry_to_msg(
+            self.world.pose(), v, w, Header(frame_id=ODOM_FRAME, stamp=stamp), BASE_FRAME))
 
     def _on_cmd(self, msg: Twist) -> None:
         v, w = conv.twist_from_msg(msg)
@@ -192,8 +187,9 @@ class SimNode(Node):
         self.hold = True
         response.success = True
         # frames published after this simulated time show the new pose
-        response.message = f'{what} at sim time {self.sim_time:.9f}'
-        self.get_logger().info(response.message)
+        text = f'{what} at sim time {self.sim_time:.9f}'
+        response.message = trigger_message(text, sim_time_s=self.sim_time)
+        self.get_logger().info(text)
         return response
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response

@@ -46,7 +46,6 @@ import json
 import logging
 import math
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -60,18 +59,18 @@ import numpy as np
 from .. import cli_types as T
 from .. import report, stopping
 from ..core import params as core_params
-from ..core.frames import Pose2D, ros_to_paper
+from ..core.frames import Pose2D
 from ..core.giveup import DEFAULT_GIVE_UP_S, GiveUp
 from ..core.metrics import summarise
 from ..core.outcome import exit_code
 from ..core.params import default_params_path
 from ..core.synthetic import SCENES  # the rendered worlds bear the same names (a test)
 from ..dds import apply_one_host_profile
+from ..layouts import parse_trigger_message
 
 log = logging.getLogger('twoview_servo_ros.sim')  # also when run as __main__
 
 CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
-_FLOAT = r'([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)'
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -292,16 +291,15 @@ class Evaluator:
         self.health[int(round(g.stamp * 1e9))] = (g.n_matches, g.f_inliers, g.h_inliers)
 
     def _on_odom(self, msg: Any) -> None:
-        st = msg.header.stamp
-        ns = st.sec * 1_000_000_000 + st.nanosec
-        q = msg.pose.pose.orientation
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-        pose = ros_to_paper(msg.pose.pose.position.x, msg.pose.pose.position.y, yaw)
+        from ..nodes import conversions as conv
+        ns = conv.header_stamp_ns(msg)
+        pose, _, _ = conv.odometry_from_msg(msg)
         self.odom[ns] = pose
         self.last_odom = (ns, pose)
 
     def _on_clock(self, msg: Any) -> None:
-        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        from ..nodes import conversions as conv
+        ns = conv.stamp_to_ns(msg.clock)
         self.clock_wall[ns] = time.monotonic()
         self.last_clock_ns = ns
 
@@ -314,8 +312,8 @@ class Evaluator:
             self.latencies_ms.append(1e3 * (time.monotonic() - t_frame))
 
     def _on_image(self, msg: Any) -> None:
-        st = msg.header.stamp
-        self.images[st.sec * 1_000_000_000 + st.nanosec] = msg
+        from ..nodes import conversions as conv
+        self.images[conv.header_stamp_ns(msg)] = msg
         while len(self.images) > 20:
             del self.images[min(self.images)]
 
@@ -342,7 +340,8 @@ class Evaluator:
                 return
 
     def call(self, name: str, timeout_s: float, interruptible: bool = True
-             ) -> tuple[bool, str]:
+             ) -> tuple[bool, dict[str, Any]]:
+        """Call the Trigger service ``name``: (success, its JSON message decoded)."""
         cli = self.clients[name]
         end = time.monotonic() + timeout_s
         while not cli.service_is_ready():
@@ -356,8 +355,7 @@ class Evaluator:
             if time.monotonic() > end:
                 raise TimeoutError(f'service {name!r} did not answer within {timeout_s:g} s')
             self.exec.spin_once(timeout_sec=0.05)
-        res = fut.result()
-        return bool(res.success), str(res.message)
+        return trigger_reply(name, fut.result())
 
     def close(self) -> None:
         try:
@@ -366,11 +364,21 @@ class Evaluator:
             self.rclpy.try_shutdown(context=self.ctx)
 
 
-def _stamp_in(message: str, what: str) -> float:
-    m = re.search(what + r'\s+' + _FLOAT, message)
-    if not m:
-        raise RuntimeError(f'cannot read a time from {message!r}')
-    return float(m.group(1))
+def trigger_reply(name: str, response: Any) -> tuple[bool, dict[str, Any]]:
+    """A std_srvs/Trigger response -> (success, message decoded by
+    ``layouts.parse_trigger_message``); ``RuntimeError`` names the service if it is not."""
+    try:
+        return bool(response.success), parse_trigger_message(str(response.message))
+    except ValueError as exc:
+        raise RuntimeError(f'service {name!r}: {exc}') from None
+
+
+def _time_in(reply: dict[str, Any], key: str) -> float:
+    """The time ``key`` (float seconds) of a Trigger reply; ``RuntimeError`` if absent."""
+    t = reply.get(key)
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+        raise RuntimeError(f'the reply {reply!r} has no time {key!r}')
+    return float(t)
 
 
 def teach_and_place(ev: Evaluator, timeout_s: float) -> tuple[float, float]:
@@ -380,19 +388,19 @@ def teach_and_place(ev: Evaluator, timeout_s: float) -> tuple[float, float]:
     (``twoview-servo replay --target-stamp`` finds the target in a recording by it).
     """
     ok, msg = ev.call('go_to_target', timeout_s)
-    t_target = _stamp_in(msg, 'sim time')
+    t_target = _time_in(msg, 'sim_time_s')
     end = time.monotonic() + timeout_s
     while True:  # the target must be an image rendered after the move
         ok, msg = ev.call('capture_target', timeout_s)
-        if ok and _stamp_in(msg, 'image stamp') > t_target + 1e-9:
+        if ok and _time_in(msg, 'image_stamp_s') > t_target + 1e-9:
             break
         if time.monotonic() > end:
-            raise TimeoutError(f'no target image after the move: {msg}')
+            raise TimeoutError(f'no target image after the move: {msg["text"]}')
         ev.spin(0.1)
-    log.info(f'target: {msg}')
-    t_image = _stamp_in(msg, 'image stamp')
+    log.info(f'target: {msg["text"]}')
+    t_image = _time_in(msg, 'image_stamp_s')
     ok, msg = ev.call('reset_to_start', timeout_s)
-    t_reset = _stamp_in(msg, 'sim time')
+    t_reset = _time_in(msg, 'sim_time_s')
     while not any(s['stamp'] > t_reset + 1e-9 for s in ev.states[-5:]):
         if time.monotonic() > end:
             raise TimeoutError('the controller never answered a frame at the start pose')
@@ -401,7 +409,7 @@ def teach_and_place(ev: Evaluator, timeout_s: float) -> tuple[float, float]:
     ev.recording = True
     ok, msg = ev.call('start', timeout_s)
     if not ok:
-        raise RuntimeError(f'start failed: {msg}')
+        raise RuntimeError(f'start failed: {msg["text"]}')
     log.info(f'servo started (reset at sim time {t_reset:.2f} s)')
     return t_reset, t_image
 
