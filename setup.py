@@ -37,6 +37,9 @@ setup(
         'pybullet>=3.2',
         'rosbags>=0.10',
         'tqdm>=4.60',
+        # the sample photographs of the simulator's photo scene (sim/photos.py), shipped in
+        # its wheel: nothing is downloaded
+        'scikit-image>=0.19',
     ],
     extras_require={
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],

@@ -40,6 +40,7 @@ FILE_MARKS = {
     'test_no_ground_truth.py': ('ros',),
     'test_nodes_inprocess.py': ('ros',),
     'test_param_dump.py': ('ros', 'sim'),
+    'test_photo_scene.py': ('sim',),
     'test_sim_loop.py': ('ros', 'sim', 'slow'),
     'test_sim_world.py': ('sim',),
 }

@@ -57,7 +57,8 @@ class SimNode(Node):
         def d(name, val, desc, rng=None):
             return declare_with_descriptor(self, name, val, desc, rng)
 
-        scene = d('scene', 'mixed', 'procedural scene: planar | general | mixed')
+        scene = d('scene', 'mixed', 'the simulated world: planar | general | mixed '
+                  '(procedural textures) | photo (the mixed layout textured with photographs)')
         seed = int(d('seed', 0, 'seed of the scene textures and layout', (0, 2**31 - 1)))
         self.camera_rate_hz = float(d('camera_rate_hz', 10.0, 'frames per simulated second',
                                       (0.1, 1000.0)))

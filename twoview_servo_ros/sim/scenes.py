@@ -9,6 +9,10 @@ that it is seen from the paper's starts (ROS X from -20 to 0, looking roughly al
 - ``general``: 30 textured pillars, boxes and standing panels scattered from X = 3 to 16 m
   over the target camera's field of view; no dominant plane.
 - ``mixed``: the wall at X = 12 with 11 smaller objects from X = 4 to 10 m in front of it.
+- ``photo``: the ``mixed`` layout (a wall at X = 12, 11 objects from X = 4 to 10 m) textured
+  with real photographs instead of procedural shapes: collages of scikit-image's bundled
+  sample images (:mod:`.photos`). The layout is drawn from the seed as ``mixed``'s is, but
+  from its own stream, so ``photo`` and ``mixed`` of one seed place their objects differently.
 
 Surfaces are triangle meshes with explicit UVs at a fixed texel density: a textured GEOM_BOX
 would stretch its texture, and a mesh keeps the same texture scale on every face. Each face gets
@@ -27,13 +31,18 @@ import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .textures import multiscale_texture, write_png
 
-SCENES = ('planar', 'general', 'mixed')
+SCENES = ('planar', 'general', 'mixed', 'photo')
+
+#: ``(w_m, h_m, texels per metre, smallest shape m, largest shape m) -> (h, w, 3) uint8``: what
+#: textures a surface; None is the procedural :func:`_texture` from the scene's generator
+Texturer = Optional[Callable[[float, float, float, float, float], np.ndarray]]
 
 # The ground is plain, so it is not drawn as a mesh: the renderer fills the background pixels
 # below the horizon with GROUND_RGB and those above with SKY_RGB (TinyRenderer spends as much
@@ -144,15 +153,21 @@ def _texture(rng: np.random.Generator, w_m: float, h_m: float, ppm: float, min_m
                               contrast_decay=CONTRAST_DECAY)
 
 
+def _textured(rng: np.random.Generator, texture: Texturer
+              ) -> Callable[[float, float, float, float, float], np.ndarray]:
+    """``texture``, or the procedural texture drawn from ``rng`` when it is None."""
+    return texture if texture is not None else functools.partial(_texture, rng)
+
+
 def wall(rng: np.random.Generator, x: float, width: float = 60.0,
-         height: float = 12.0) -> MeshSpec:
+         height: float = 12.0, texture: Texturer = None) -> MeshSpec:
     """A wall in the plane X = ``x`` facing -X (towards the target), centred on Y = 0."""
     b = _MeshBuilder()
     w2 = width / 2.0
     # seen from the front (looking +X) the viewer's right is -Y
     b.quad((x, w2, 0.0), (x, -w2, 0.0), (x, -w2, height), (x, w2, height), (0.0, 0.0),
            (1.0, 1.0), nu=16, nv=6)
-    tex = _texture(rng, width, height, WALL_PX_PER_M, *WALL_SHAPE_M)
+    tex = _textured(rng, texture)(width, height, WALL_PX_PER_M, *WALL_SHAPE_M)
     return b.build('wall', tex)
 
 
@@ -187,7 +202,7 @@ def _ring(cx: float, cy: float, radii: tuple[float, float], yaw: float, n: int
 
 
 def box(rng: np.random.Generator, cx: float, cy: float, lx: float, ly: float, h: float,
-        yaw: float, name: str) -> MeshSpec:
+        yaw: float, name: str, texture: Texturer = None) -> MeshSpec:
     """A box standing on the ground: four textured sides and a textured top."""
     ring = _ring(cx, cy, (lx / 2.0, ly / 2.0), yaw, 4)
     perim = 2.0 * (lx + ly)
@@ -199,11 +214,11 @@ def box(rng: np.random.Generator, cx: float, cy: float, lx: float, ly: float, h:
            (lx / tex_w, (h + ly) / tex_h))
     lo, hi = OBJECT_SHAPE_M
     sizes = (lo, min(hi, max(0.3, min(lx, ly, h))))
-    return b.build(name, _texture(rng, tex_w, tex_h, OBJECT_PX_PER_M, *sizes))
+    return b.build(name, _textured(rng, texture)(tex_w, tex_h, OBJECT_PX_PER_M, *sizes))
 
 
 def pillar(rng: np.random.Generator, cx: float, cy: float, r: float, h: float, sides: int,
-           yaw: float, name: str) -> MeshSpec:
+           yaw: float, name: str, texture: Texturer = None) -> MeshSpec:
     """A regular prism standing on the ground, sides textured as one wrapped strip."""
     ring = _ring(cx, cy, (r, r), yaw, sides)
     perim = 2.0 * sides * r * math.sin(math.pi / sides)
@@ -211,11 +226,11 @@ def pillar(rng: np.random.Generator, cx: float, cy: float, r: float, h: float, s
     _side_strip(b, ring, 0.0, h, perim, 0.0, 1.0)
     lo, hi = OBJECT_SHAPE_M
     sizes = (lo, min(hi, max(0.25, perim / 3.0)))
-    return b.build(name, _texture(rng, perim, h, OBJECT_PX_PER_M, *sizes))
+    return b.build(name, _textured(rng, texture)(perim, h, OBJECT_PX_PER_M, *sizes))
 
 
 def panel(rng: np.random.Generator, cx: float, cy: float, w: float, h: float, yaw: float,
-          name: str) -> MeshSpec:
+          name: str, texture: Texturer = None) -> MeshSpec:
     """A standing board from the ground to ``h`` whose front faces the heading ``yaw``.
 
     Seen from behind it is not drawn (TinyRenderer culls back faces), which is harmless
@@ -228,7 +243,7 @@ def panel(rng: np.random.Generator, cx: float, cy: float, w: float, h: float, ya
     b = _MeshBuilder()
     b.quad((p[0], p[1], 0.0), (q[0], q[1], 0.0), (q[0], q[1], h), (p[0], p[1], h), (0.0, 0.0),
            (1.0, 1.0), nv=max(1, int(h)))
-    return b.build(name, _texture(rng, w, h, OBJECT_PX_PER_M, *OBJECT_SHAPE_M))
+    return b.build(name, _textured(rng, texture)(w, h, OBJECT_PX_PER_M, *OBJECT_SHAPE_M))
 
 
 def _scatter(rng: np.random.Generator, n: int, x_range: tuple[float, float],
@@ -254,8 +269,9 @@ def _scatter(rng: np.random.Generator, n: int, x_range: tuple[float, float],
 
 
 def _objects(rng: np.random.Generator, n: int, x_range: tuple[float, float],
-             scale: float = 1.0) -> list[MeshSpec]:
-    """A mix of pillars, boxes and panels placed by :func:`_scatter`; ``scale`` sizes them."""
+             scale: float = 1.0, texture: Texturer = None) -> list[MeshSpec]:
+    """A mix of pillars, boxes and panels placed by :func:`_scatter`; ``scale`` sizes them,
+    ``texture`` textures them (None: procedural, from ``rng``)."""
     out = []
     r_range = (0.15 * scale, 0.7 * scale)
     for k, (x, y, r) in enumerate(_scatter(rng, n, x_range, r_range)):
@@ -263,15 +279,16 @@ def _objects(rng: np.random.Generator, n: int, x_range: tuple[float, float],
         yaw = rng.uniform(-math.pi, math.pi)
         if kind == 0:
             out.append(pillar(rng, x, y, min(r, 0.45 * scale), scale * rng.uniform(1.2, 3.5),
-                              int(rng.integers(6, 13)), yaw, f'pillar{k}'))
+                              int(rng.integers(6, 13)), yaw, f'pillar{k}', texture))
         elif kind == 1:
             lx, ly = 2.0 * r * rng.uniform(0.6, 1.0), 2.0 * r * rng.uniform(0.6, 1.0)
-            out.append(box(rng, x, y, lx, ly, scale * rng.uniform(0.4, 2.2), yaw, f'box{k}'))
+            out.append(box(rng, x, y, lx, ly, scale * rng.uniform(0.4, 2.2), yaw, f'box{k}',
+                           texture))
         else:
             # faces the target camera within +-50 deg, so all starts see its front
             yaw = math.atan2(-y, -x) + rng.uniform(-0.9, 0.9)
             out.append(panel(rng, x, y, 2.0 * r * rng.uniform(1.0, 1.6),
-                             scale * rng.uniform(0.9, 2.2), yaw, f'panel{k}'))
+                             scale * rng.uniform(0.9, 2.2), yaw, f'panel{k}', texture))
     return out
 
 
@@ -290,6 +307,13 @@ def build_scene(name: str = 'mixed', seed: int = 0) -> Scene:
         meshes.append(wall(rng, wall_x))
     elif name == 'general':
         meshes += _objects(rng, GENERAL_OBJECTS, (3.0, 16.0), GENERAL_SCALE)
+    elif name == 'photo':
+        from .photos import PhotoTexturer  # scikit-image: only this scene needs it
+        # the photographs come from a stream of their own: the layout's draws stay put
+        photos = PhotoTexturer(np.random.default_rng([int(seed), SCENES.index(name), 1]))
+        wall_x = MIXED_WALL_X
+        objects = _objects(rng, MIXED_OBJECTS, MIXED_OBJECT_X, texture=photos)
+        meshes += [wall(rng, wall_x, texture=photos)] + objects
     else:
         wall_x = MIXED_WALL_X
         objects = _objects(rng, MIXED_OBJECTS, MIXED_OBJECT_X)
