@@ -106,8 +106,12 @@ def test_every_numeric_option_has_a_checking_type():
 
 
 def test_the_scene_names_are_those_of_the_rendered_worlds():
-    from twoview_servo_ros.sim import scenes
-    assert set(synthetic.SCENES) == set(scenes.SCENES)
+    """The command lines offer the simulator's worlds and profiles (named in cli_types so
+    that parsing does not load pybullet); every synthetic world has a rendered twin."""
+    from twoview_servo_ros.sim import image_profiles, scenes
+    assert cli_types.RENDERED_SCENES == scenes.SCENES
+    assert set(synthetic.SCENES) < set(scenes.SCENES)
+    assert set(cli_types.IMAGE_PROFILES) == set(image_profiles.PROFILES)
 
 
 def test_synth_exits_3_when_it_does_not_converge(capsys):

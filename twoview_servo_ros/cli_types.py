@@ -16,6 +16,13 @@ from .core.outcome import EXIT_CODES_HELP
 
 EPILOG = EXIT_CODES_HELP + ' (2 also for an option out of range, a missing file or bag).'
 
+#: the simulator's worlds (``sim.scenes.SCENES``, pinned by a test; named here so that parsing
+#: a command line does not load pybullet): the synthetic worlds' three names, procedurally
+#: textured, and ``photo``, the mixed layout textured with photographs
+RENDERED_SCENES = ('planar', 'general', 'mixed', 'photo')
+#: the camera realism profiles of ``sim.image_profiles.PROFILES`` (pinned by a test)
+IMAGE_PROFILES = ('clean', 'realistic', 'harsh')
+
 
 def _num(x: float) -> str:
     return str(x) if isinstance(x, int) else f'{x:g}'

@@ -102,7 +102,6 @@ from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
 from ..core.params import config_path, default_params_path, node_configs, overlay_files
 from ..core.switching import SwitchingController
-from ..core.synthetic import SCENES  # the rendered worlds bear the same names (a test)
 from ..dds import apply_one_host_profile
 
 # The targets printed next to the figures (the acceptance figures).
@@ -147,7 +146,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='passes over the frames per configuration (default 3, quick 1)')
     p.add_argument('--quick', action='store_true',
                    help='a few frames, short ROS runs and a short synthetic loop (for tests)')
-    p.add_argument('--scene', default='mixed', choices=SCENES, help='the simulated world')
+    p.add_argument('--scene', default='mixed', choices=T.RENDERED_SCENES,
+                   help='the simulated world')
     p.add_argument('--seed', type=T.seed, default=0, help='scene seed')
     p.add_argument('--params', default=None, type=T.existing_path,
                    help='ROS 2 params YAML (default: the package config/twoview_servo.yaml)')

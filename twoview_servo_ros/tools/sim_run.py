@@ -65,7 +65,6 @@ from ..core.giveup import DEFAULT_GIVE_UP_S, GiveUp
 from ..core.metrics import summarise
 from ..core.outcome import exit_code
 from ..core.params import default_params_path
-from ..core.synthetic import SCENES  # the rendered worlds bear the same names (a test)
 from ..dds import apply_one_host_profile
 
 log = logging.getLogger('twoview_servo_ros.sim')  # also when run as __main__
@@ -87,7 +86,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--start', nargs=3, type=T.finite_float, metavar=('X', 'Z', 'PHI_DEG'),
                    default=[1.0, -3.0, 0.0], help='start pose, paper frame (m, m, deg)')
-    p.add_argument('--scene', default='mixed', choices=SCENES, help='the simulated world')
+    p.add_argument('--scene', default='mixed', choices=T.RENDERED_SCENES,
+                   help='the simulated world (photo: the mixed layout with photographs)')
     p.add_argument('--controller', choices=sorted(CONTROLLERS), default='switching',
                    help='switching (the params file policy), or one law alone')
     p.add_argument('--seed', type=T.seed, default=0, help='scene seed')
@@ -113,7 +113,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='simulated seconds in a row without a valid model after which the '
                    'run ends as no_model (none found yet) or target_lost, exit 3 (default: '
                    'controller.give_up_s of the params file, which the controller obeys too)')
-    p.add_argument('--image-profile', choices=('clean', 'realistic', 'harsh'),
+    p.add_argument('--image-profile', choices=T.IMAGE_PROFILES,
                    default='clean', help='camera realism of the rendered frames '
                    '(sim.image_profiles: noise, blur, JPEG, lighting change)')
 
