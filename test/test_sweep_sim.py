@@ -55,3 +55,78 @@ def test_a_start_facing_away_ends_with_no_model():
     assert s['end_reason'] == 'no_model', s.get('error')
     assert s['converged'] is False and s['duration_s'] <= 1.2
     assert s['final_error']['phi_deg'] == pytest.approx(180.0, abs=0.5)
+
+
+def test_the_image_profile_reaches_the_runs():
+    """jobs_for gives every run the profile; an unknown one fails before any run."""
+    jobs = S.jobs_for(3, 0, 'photo', None, None, image_profile='harsh')
+    assert [j.image_profile for j in jobs] == ['harsh'] * 3
+    assert all(j.scene == 'photo' for j in jobs)
+    assert S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0)).image_profile == 'clean'
+    with pytest.raises(ValueError, match='image profile'):
+        S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), image_profile='foggy')
+
+
+def test_run_rendered_feeds_the_pipeline_profiled_frames(monkeypatch):
+    """The target and every homing frame reach the pipeline through the run's profile, its
+    noise drawn per (scene seed, run index, frame): the target capture is frame 0 with the
+    target's lighting, the homing frames 1, 2, ... with the homing lighting."""
+    from twoview_servo_ros.sim.image_profiles import apply_profile, frame_rng
+    seen = {'target': [], 'step': []}
+
+    class Recording(S.Pipeline):
+        def set_target(self, image, rgb=True):
+            seen['target'].append(image.copy())
+            return super().set_target(image, rgb)
+
+        def step(self, image, stamp, rgb=True):
+            seen['step'].append(image.copy())
+            return super().step(image, stamp, rgb)
+
+    monkeypatch.setattr(S, 'Pipeline', Recording)
+    job = S.RenderedRun(start=Pose2D(0.0, -4.0, math.pi), give_up_s=0.5,
+                        image_profile='harsh', index=2)
+    s = S.run_rendered(job)
+    assert s['end_reason'] == 'no_model', s.get('error')
+    assert s['image_profile'] == 'harsh'
+    world = S._world('mixed', 0)
+    world.reset(Pose2D(0.0, 0.0, 0.0))
+    clean = world.render()
+    want = apply_profile(clean, 'harsh', frame_rng(0, 0, run=2), 'target')
+    assert len(seen['target']) == 1 and np.array_equal(seen['target'][0], want)
+    assert not np.array_equal(want, clean)
+    other_run = apply_profile(clean, 'harsh', frame_rng(0, 0, run=3), 'target')
+    assert not np.array_equal(want, other_run)  # the runs of a sweep see other noise
+    world.reset(job.start)
+    first = apply_profile(world.render(), 'harsh', frame_rng(0, 1, run=2), 'homing')
+    assert len(seen['step']) >= 2 and np.array_equal(seen['step'][0], first)
+
+
+def test_sweep_cli_passes_the_profile_and_reports_it(monkeypatch, tmp_path, capsys):
+    """``sweep --world sim --image-profile realistic`` builds its runs with the profile and
+    the JSON report names it; the synthetic world refuses a profile and the photo scene."""
+    import json
+
+    from twoview_servo_ros import cli
+    got = []
+
+    def fake_sweep(jobs, workers, on_done=None):
+        got.extend(jobs)
+        return []
+
+    monkeypatch.setattr(S, 'run_sweep', fake_sweep)
+    out = tmp_path / 'sweep.json'
+    assert cli.main(['sweep', '--world', 'sim', '--n', '2', '--scene', 'photo',
+                     '--image-profile', 'realistic', '--json', str(out), '-q']) == 0
+    assert [j.image_profile for j in got] == ['realistic', 'realistic']
+    assert [j.scene for j in got] == ['photo', 'photo']
+    rep = json.loads(out.read_text())['report']
+    assert rep['image_profile'] == 'realistic' and rep['scene'] == 'photo'
+    got.clear()
+    assert cli.main(['sweep', '--world', 'sim', '--n', '1', '-q']) == 0
+    assert got[0].image_profile == 'clean'
+    capsys.readouterr()
+    assert cli.main(['sweep', '--n', '1', '--image-profile', 'harsh', '-q']) == 2
+    assert '--world sim' in capsys.readouterr().err
+    assert cli.main(['sweep', '--n', '1', '--scene', 'photo', '-q']) == 2
+    assert '--world sim' in capsys.readouterr().err

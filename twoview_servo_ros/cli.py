@@ -173,7 +173,13 @@ def cmd_sweep(args) -> int:
     """Robustness benchmark: N random starts, success rate and error distribution."""
     if args.world == 'sim':
         return cmd_sweep_sim(args)
-    from .core.synthetic import SynthConfig
+    from .core.synthetic import SCENES, SynthConfig
+    if args.scene not in SCENES:
+        raise ValueError(f'--scene {args.scene} is a rendered world only: add --world sim '
+                         f'(the synthetic worlds are {", ".join(SCENES)})')
+    if args.image_profile is not None:
+        raise ValueError('--image-profile degrades rendered images: add --world sim '
+                         '(the synthetic world has --noise-px)')
     cfgs = load_configs(args.params)
     rng = np.random.default_rng(args.seed)
     jobs = []
@@ -247,7 +253,9 @@ def cmd_sweep_sim(args) -> int:
     from .tools import sweep_sim
     node_configs(args.params)  # bad parameters: exit 2 before any run
     p = args.params or default_params_path()
-    jobs = sweep_sim.jobs_for(args.n, args.seed, args.scene, args.params, args.give_up_s)
+    profile = args.image_profile or 'clean'
+    jobs = sweep_sim.jobs_for(args.n, args.seed, args.scene, args.params, args.give_up_s,
+                              image_profile=profile)
     t0 = time.time()
     runs: list[dict] = []
     pb = report.bar(len(jobs), 'rendered sweep', quiet=args.quiet)
@@ -269,7 +277,8 @@ def cmd_sweep_sim(args) -> int:
         pb.close()
     runs.sort(key=lambda r: r['index'])
     return _sweep_output(args, runs, len(jobs), t0, interrupted, world='sim',
-                         params_file=str(p), through='in-process pipeline (lockstep)')
+                         params_file=str(p), through='in-process pipeline (lockstep)',
+                         image_profile=profile)
 
 
 def add_synth_args(p: argparse.ArgumentParser) -> None:
@@ -325,7 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_paper)
     p = T.add_epilog(sub.add_parser('sweep', help='robustness benchmark over random starts'))
     p.add_argument('--n', type=T.positive_int, default=200)
-    p.add_argument('--scene', choices=('general', 'planar', 'mixed'), default='mixed')
+    p.add_argument('--scene', choices=T.RENDERED_SCENES, default='mixed',
+                   help='the world (photo: the rendered mixed layout with photographs, '
+                   '--world sim only)')
     p.add_argument('--noise-px', type=T.non_negative_float, default=1.0)
     p.add_argument('--seed', type=T.seed, default=0)
     p.add_argument('--workers', type=T.positive_int, default=2)
@@ -333,6 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='synthetic points (paper section 7.1) or the rendered PyBullet world')
     p.add_argument('--json')
     p.add_argument('--plot', help='sim: the success map (PNG)')
+    p.add_argument('--image-profile', choices=T.IMAGE_PROFILES, default=None,
+                   help='--world sim: camera realism of the rendered frames (default clean; '
+                   'sim.image_profiles: noise, blur, JPEG, a lighting change between the '
+                   'target capture and homing)')
     p.add_argument('--params', type=T.existing_path)
     add_give_up_arg(p)
     p.set_defaults(func=cmd_sweep)

@@ -18,7 +18,7 @@ reproducible from (seed, frame index) with :func:`frame_rng`. No rclpy, no pybul
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Union
+from typing import Optional, Union
 
 import cv2
 import numpy as np
@@ -62,9 +62,14 @@ def get_profile(profile: Union[str, ImageProfile]) -> ImageProfile:
                          ) from None
 
 
-def frame_rng(seed: int, frame: int) -> np.random.Generator:
-    """The noise generator of frame ``frame`` of a run seeded ``seed``."""
-    return np.random.default_rng([int(seed), int(frame)])
+def frame_rng(seed: int, frame: int, run: Optional[int] = None) -> np.random.Generator:
+    """The noise generator of frame ``frame`` of a run seeded ``seed``.
+
+    ``run`` tells apart the runs of one seed (the rendered sweep's run index), whose noise
+    then differs; None is the simulator node's single run.
+    """
+    key = [int(seed), int(frame)] if run is None else [int(seed), int(run), int(frame)]
+    return np.random.default_rng(key)
 
 
 def _lighting(img: np.ndarray, p: ImageProfile) -> np.ndarray:

@@ -13,6 +13,11 @@ Starts (``sample_starts``), paper frame, uniform and seeded: ``z`` in [-10, -1.5
 at the scene's centre (a point ``AIM_Z_M`` ahead of the target on its axis) plus a uniform
 error in +-``HEADING_SPREAD_DEG``: the target scene is in the 60 deg view at the start.
 
+Camera realism (``image_profile``, ``sim.image_profiles``): every rendered frame, the target's
+(phase ``target``, frame 0) and the homing frames (phase ``homing``, frames 1, 2, ...), goes
+through the profile, its noise drawn by ``frame_rng(scene_seed, frame, run=index)``: a run is
+reproducible, and the runs of a sweep see different noise.
+
 A run ends (``core.outcome``): converged (the controller's own verdict), timed_out (duration,
 default 1.5 T2), no_model / target_lost (the servo's own: no valid model for
 ``controller.give_up_s`` seconds, never had / had one), error (an exception, named in the
@@ -32,6 +37,7 @@ from ..core.frames import Pose2D
 from ..core.metrics import success
 from ..core.outcome import check_reason
 from ..pipeline import Pipeline
+from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 
 Z_RANGE_M = (-10.0, -1.5)
 LATERAL_FRACTION = 0.3
@@ -65,6 +71,15 @@ class RenderedRun:
     give_up_s: Optional[float] = None         # default controller.give_up_s
     keep_rows: bool = False
     index: int = 0
+    image_profile: str = 'clean'              # sim.image_profiles: clean, realistic, harsh
+
+    def __post_init__(self) -> None:
+        get_profile(self.image_profile)  # an unknown profile: ValueError before any run
+
+    def frame(self, world: Any, frame: int, phase: str) -> np.ndarray:
+        """The world's camera image now, through the image profile (module docstring)."""
+        return apply_profile(world.render(), self.image_profile,
+                             frame_rng(self.scene_seed, frame, run=self.index), phase)
 
 
 _WORLDS: dict[tuple[str, int], Any] = {}
@@ -100,7 +115,7 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
         world = _world(job.scene, job.scene_seed)
         world.reset(Pose2D(0.0, 0.0, 0.0))
         pipe = Pipeline(configs, world.camera_model(), limits)
-        pipe.set_target(world.render())
+        pipe.set_target(job.frame(world, 0, 'target'))
         world.reset(job.start)
         pipe.start()
         dt = 1.0 / CAMERA_HZ
@@ -108,7 +123,7 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
         k = 0
         while True:
             t = t0 + k * dt
-            res = pipe.step(world.render(), t)
+            res = pipe.step(job.frame(world, k + 1, 'homing'), t)
             pose = world.pose()  # ground truth of this frame: evaluation only
             s, g = res.state, res.geometry
             rows.append({'t': s['t_servo'], 'x': pose.x, 'z': pose.z, 'phi': pose.phi,
@@ -135,6 +150,7 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
                  'v': 0.0, 'w': 0.0, 'delta': -1}]
     summary = summarise(rows, job.start, reason == 'converged', switch_times(rows),
                         {'scene': job.scene, 'scene_seed': job.scene_seed,
+                         'image_profile': job.image_profile,
                          'end_reason': reason, 'index': job.index,
                          'frames': len(rows), 'wall_s': time.perf_counter() - t_wall,
                          'min_matches': int(min(r.get('n_matches', 0) for r in rows)),
@@ -253,9 +269,11 @@ def _indexed(item: tuple[int, RenderedRun]) -> tuple[int, dict]:
 
 
 def jobs_for(n: int, seed: int, scene: str, params: Optional[str],
-             give_up_s: Optional[float], duration_s: Optional[float] = None
-             ) -> list[RenderedRun]:
-    """The sweep's runs: ``n`` starts from ``seed`` in ``scene`` (scene seed 0)."""
+             give_up_s: Optional[float], duration_s: Optional[float] = None,
+             image_profile: str = 'clean') -> list[RenderedRun]:
+    """The sweep's runs: ``n`` starts from ``seed`` in ``scene`` (scene seed 0), their
+    frames through ``image_profile``."""
     return [RenderedRun(start=s, scene=scene, scene_seed=0, params=params,
-                        duration_s=duration_s, give_up_s=give_up_s, index=i)
+                        duration_s=duration_s, give_up_s=give_up_s, index=i,
+                        image_profile=image_profile)
             for i, s in enumerate(sample_starts(n, seed))]
