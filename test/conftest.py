@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FILE_MARKS = {
     'test_bag_nodes.py': ('ros',),
     'test_bench.py': ('ros', 'sim', 'slow'),
+    'test_bench_debug_view.py': ('sim',),
     'test_colcon.py': ('ros', 'slow'),
     'test_executables.py': ('ros',),
     'test_fuzz_handlers.py': ('ros',),
