@@ -1,4 +1,4 @@
-"""PyBullet simulation layer: a P3-DX, procedural textured scenes, an off-screen camera.
+"""PyBullet simulation layer: a P3-DX, generated scenes (procedural or photo textures), a camera.
 
 Imports ``core`` and pybullet, never rclpy. See :class:`world.P3DXWorld`.
 """
