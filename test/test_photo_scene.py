@@ -37,19 +37,23 @@ def test_same_seed_same_scene_other_seed_another():
 
 
 def test_the_textures_are_the_photographs():
-    """Posters are crops of the sample photographs, not flat procedural colours: the wall
-    shows many grey levels in every row of posters, and every photograph is used."""
-    scene = build_scene('photo', 0)
-    wall = next(m for m in scene.meshes if m.name == 'wall').texture
-    grey = wall.mean(axis=2)
-    for band in np.array_split(grey, 4, axis=0):
-        assert len(np.unique(np.round(band))) > 200
+    """Posters are crops of the sample photographs, not shapes on flat colours: in every
+    band of the wall most neighbouring texels differ (the procedural wall: about a quarter),
+    every photograph is used, and no poster repeats another's cell."""
+    def flat(texture):
+        grey = texture.mean(axis=2)
+        return [float((np.abs(np.diff(b, axis=1)) < 0.5).mean())
+                for b in np.array_split(grey, 4, axis=0)]
+
+    wall = next(m for m in build_scene('photo', 0).meshes if m.name == 'wall').texture
+    procedural = next(m for m in build_scene('mixed', 0).meshes if m.name == 'wall').texture
+    assert max(flat(wall)) < 0.5 < min(flat(procedural))
     tex = photos.PhotoTexturer(np.random.default_rng(0))
     tex(60.0, 12.0, 64.0, 0.25, 2.0)
     assert tex.dealt >= 2 * len(photos.PHOTOS)  # every photograph, each cut into cells
     cells = [(tex.order[k % len(tex.order)], photos._grid_cell(k // len(tex.order)))
              for k in range(tex.dealt)]
-    assert len(set(cells)) == len(cells)  # no poster repeats another's cell
+    assert len(set(cells)) == len(cells)
 
 
 def test_two_nearby_views_match():
