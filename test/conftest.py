@@ -34,12 +34,14 @@ ROOT = Path(__file__).resolve().parents[1]
 FILE_MARKS = {
     'test_bag_nodes.py': ('ros',),
     'test_bench.py': ('ros', 'sim', 'slow'),
+    'test_bench_debug_view.py': ('sim',),
     'test_colcon.py': ('ros', 'slow'),
     'test_executables.py': ('ros',),
     'test_fuzz_handlers.py': ('ros',),
     'test_no_ground_truth.py': ('ros',),
     'test_nodes_inprocess.py': ('ros',),
     'test_param_dump.py': ('ros', 'sim'),
+    'test_photo_scene.py': ('sim',),
     'test_sim_loop.py': ('ros', 'sim', 'slow'),
     'test_sim_world.py': ('sim',),
 }
