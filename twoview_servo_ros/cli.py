@@ -16,7 +16,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from . import cli_types as T
-from . import one_blas_thread, report, stopping
+from . import engines, report, stopping
 from .core.frames import Pose2D
 from .core.metrics import success
 from .core.outcome import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED, exit_code
@@ -171,10 +171,43 @@ def cmd_paper(args) -> int:
 
 def cmd_sweep(args) -> int:
     """Robustness benchmark: N random starts, success rate and error distribution."""
+    engine = sweep_engine(args)  # a missing extra: exit 2 before anything runs
     if args.world == 'sim':
         return cmd_sweep_sim(args)
+    jobs = synth_sweep_jobs(args, load_configs(args.params))
+    t0 = time.time()
+    results: dict[int, dict] = {}
+    pb = report.bar(len(jobs), 'sweep', quiet=args.quiet)
+
+    def done(i: int, summary: dict) -> None:
+        results[i] = summary
+        pb.update()
+        pb.set_postfix(success=f'{sum(map(success, results.values()))}/{len(results)}')
+
+    interrupted = False
+    try:
+        engines.run(_run_one, jobs, engine, done)
+    except KeyboardInterrupt:  # the engine stopped its workers; keep the runs done
+        interrupted = True
+    finally:
+        pb.close()
+    return _sweep_output(args, [results[i] for i in sorted(results)], len(jobs), t0,
+                         interrupted, world='synthetic', noise_px=args.noise_px)
+
+
+def sweep_engine(args) -> engines.Engine:
+    """``--engine``, ``--workers`` (at most the cores here, unless on a remote cluster) and
+    ``--scheduler``; checked, so a missing extra is exit 2 before anything runs."""
+    scheduler = getattr(args, 'scheduler', None)
+    workers = args.workers if scheduler else max(1, min(args.workers, os.cpu_count() or 1))
+    engine = engines.Engine(getattr(args, 'engine', 'local'), workers, scheduler)
+    engines.check(engine)
+    return engine
+
+
+def synth_sweep_jobs(args, cfgs: dict) -> list:
+    """The synthetic sweep's runs: ``args.n`` random starts from ``args.seed``."""
     from .core.synthetic import SynthConfig
-    cfgs = load_configs(args.params)
     rng = np.random.default_rng(args.seed)
     jobs = []
     for i in range(args.n):
@@ -186,36 +219,7 @@ def cmd_sweep(args) -> int:
                                 controller=with_give_up(args, cfgs['controller']),
                                 policy=cfgs['policy'], estimator=cfgs['estimator'],
                                 limits=cfgs['limits']))
-    t0 = time.time()
-    results: list[dict] = []
-    workers = max(1, min(args.workers, os.cpu_count() or 1))
-    pb = report.bar(len(jobs), 'sweep', quiet=args.quiet)
-    n_ok = 0
-
-    def done(summary: dict) -> None:
-        nonlocal n_ok
-        results.append(summary)
-        n_ok += success(summary)
-        pb.update()
-        pb.set_postfix(success=f'{n_ok}/{len(results)}')
-
-    interrupted = False
-    try:
-        if workers > 1:
-            import multiprocessing as mp
-            one_blas_thread()  # the spawned workers inherit it before they import numpy
-            with mp.get_context('spawn').Pool(workers, stopping.ignore_in_worker) as pool:
-                for summary in pool.imap(_run_one, jobs):
-                    done(summary)
-        else:
-            for job in jobs:
-                done(_run_one(job))
-    except KeyboardInterrupt:  # the pool is terminated by its `with`; keep the runs done
-        interrupted = True
-    finally:
-        pb.close()
-    return _sweep_output(args, results, len(jobs), t0, interrupted,
-                         world='synthetic', noise_px=args.noise_px)
+    return jobs
 
 
 def _sweep_output(args, runs: list[dict], n_planned: int, t0: float, interrupted: bool,
@@ -262,7 +266,7 @@ def cmd_sweep_sim(args) -> int:
 
     interrupted = False
     try:
-        sweep_sim.run_sweep(jobs, max(1, min(args.workers, os.cpu_count() or 1)), done)
+        sweep_sim.run_sweep(jobs, sweep_engine(args), done)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -328,7 +332,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--scene', choices=('general', 'planar', 'mixed'), default='mixed')
     p.add_argument('--noise-px', type=T.non_negative_float, default=1.0)
     p.add_argument('--seed', type=T.seed, default=0)
-    p.add_argument('--workers', type=T.positive_int, default=2)
+    p.add_argument('--workers', type=T.positive_int, default=2,
+                   help='worker processes (local pool or Dask LocalCluster)')
+    p.add_argument('--engine', choices=engines.ENGINES, default='local',
+                   help='local: this process or a process pool (default); dask: a Dask '
+                   "cluster (the 'dask' extra)")
+    p.add_argument('--scheduler', metavar='ADDRESS',
+                   help='with --engine dask: the scheduler of an existing cluster (e.g. '
+                   'tcp://10.0.0.5:8786); default: a LocalCluster of --workers processes')
     p.add_argument('--world', choices=('synthetic', 'sim'), default='synthetic',
                    help='synthetic points (paper section 7.1) or the rendered PyBullet world')
     p.add_argument('--json')

@@ -28,6 +28,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from .. import engines
 from ..core.frames import Pose2D
 from ..core.metrics import success
 from ..core.outcome import check_reason
@@ -214,42 +215,30 @@ def plot_success_map(runs: list[dict], path: str, title: str = '') -> None:
     plt.close(fig)
 
 
-def _init_worker() -> None:
-    """A worker renders and matches on one core (no BLAS or OpenCV thread pools) and ignores
-    SIGINT: the parent alone decides, and terminates the pool (``stopping``)."""
+def _one_thread() -> None:
+    """A process renders and matches on one core (no OpenCV thread pool; BLAS is set by the
+    engine before its workers start)."""
     import cv2
-
-    from ..stopping import ignore_in_worker
     cv2.setNumThreads(1)
-    ignore_in_worker()
 
 
-def run_sweep(jobs: list[RenderedRun], workers: int, on_done=None) -> list[dict]:
-    """Every job, in a pool of ``workers`` spawned processes (1: in this process), in order.
-
-    ``on_done(i, summary)`` is called as each run finishes (progress)."""
+def run_sweep(jobs: list[RenderedRun], engine: engines.Engine | int, on_done=None
+              ) -> list[dict]:
+    """Every job on ``engine`` (``engines``: this process, a local pool, a Dask cluster; an
+    int: that many local workers), in the order of ``jobs``. ``on_done(i, summary)`` is
+    called as each run finishes (progress).
+    """
+    if isinstance(engine, int):
+        engine = engines.Engine('local', engine)
     out: list[Optional[dict]] = [None] * len(jobs)
-    if workers <= 1:
-        import cv2
-        cv2.setNumThreads(1)
-        for i, job in enumerate(jobs):
-            out[i] = run_rendered(job)
-            if on_done:
-                on_done(i, out[i])
-        return [s for s in out if s is not None]
-    import multiprocessing as mp
-    from .. import one_blas_thread
-    one_blas_thread()  # the spawned workers inherit it before they import numpy
-    with mp.get_context('spawn').Pool(workers, initializer=_init_worker) as pool:
-        for i, s in pool.imap_unordered(_indexed, list(enumerate(jobs))):
-            out[i] = s
-            if on_done:
-                on_done(i, s)
+
+    def done(i: int, s: dict) -> None:
+        out[i] = s
+        if on_done:
+            on_done(i, s)
+
+    engines.run(run_rendered, jobs, engine, done, setup=_one_thread)
     return [s for s in out if s is not None]
-
-
-def _indexed(item: tuple[int, RenderedRun]) -> tuple[int, dict]:
-    return item[0], run_rendered(item[1])
 
 
 def jobs_for(n: int, seed: int, scene: str, params: Optional[str],
