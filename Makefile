@@ -10,10 +10,11 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 venv: $(STAMP)
 
+# the dask extra too, so that the tests of `sweep --engine dask` run (users need no extra)
 $(STAMP): setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
-	$(PY) -m pip install -e '.[test,ros]'
+	$(PY) -m pip install -e '.[test,ros,dask]'
 	touch $(STAMP)
 
 # fails with the run's exit code: 3 = finished but did not converge (see $(OUT)/demo.json),

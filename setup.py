@@ -40,6 +40,8 @@ setup(
     ],
     extras_require={
         'ros': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces'],
+        # `twoview-servo sweep --engine dask`: a Dask LocalCluster or an existing cluster
+        'dask': ['dask[distributed]'],
         'test': [
             'pytest>=7',
             'hypothesis>=6',
