@@ -62,7 +62,10 @@ SLOW: tuple[str, ...] = tuple(f'test_core_control.py::{name}' for name in (
     'test_principal_point_error_still_converges', 'test_rho_changes_the_pace',
     'test_same_seed_same_run', 'test_posture_law_stabilises',
 )) + ('test_core_estimation.py::test_planar_homography_is_less_noisy',
-      'test_bag.py::test_random_corruption')
+      'test_bag.py::test_random_corruption',
+      # synthetic sweeps on a local pool and a Dask LocalCluster
+      'test_engines.py::test_dask_gives_the_local_pool_results_per_seed',
+      'test_engines.py::test_the_cli_sweep_on_dask_matches_the_local_pool')
 
 MARKERS = {
     'ros': 'starts DDS participants (rclpy Context or node processes)',

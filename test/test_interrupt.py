@@ -3,7 +3,7 @@
 - SIGINT (once, twice) and SIGTERM to a running ``twoview-servo sim --json F`` subprocess:
   exit 130, no traceback, F written with ``end_reason: interrupted`` and a final zero
   command, and no process of the run alive afterwards;
-- the same for ``sweep`` (pool workers and in-process);
+- the same for ``sweep`` (pool workers, in-process, and a Dask LocalCluster's workers);
 - a start facing away from the scene ends within a bounded wall time as ``no_model`` /
   ``target_lost`` with exit 3, and with stderr not a terminal no progress bar is drawn.
 
@@ -33,12 +33,15 @@ def env_for(domain_id=None) -> dict:
 
 
 def children(pid: int) -> list[int]:
-    """The direct children of ``pid`` (Linux /proc)."""
-    try:
-        text = Path(f'/proc/{pid}/task/{pid}/children').read_text()
-    except OSError:
-        return []
-    return [int(x) for x in text.split()]
+    """The direct children of ``pid``, started by any of its threads (Linux /proc; Dask's
+    worker processes are started from its event loop thread)."""
+    out: list[int] = []
+    for task in Path(f'/proc/{pid}/task').glob('*'):
+        try:
+            out += [int(x) for x in (task / 'children').read_text().split()]
+        except OSError:
+            pass
+    return sorted(out)
 
 
 def alive(pid: int) -> bool:
@@ -135,11 +138,11 @@ def test_facing_away_ends_by_itself(tmp_path):
     assert 'end: no_model' in err or 'end: target_lost' in err
 
 
-@pytest.mark.parametrize('workers', [2, 1])
-def test_sigint_stops_a_sweep(tmp_path, workers):
+@pytest.mark.parametrize('engine, workers', [('local', 2), ('local', 1), ('dask', 2)])
+def test_sigint_stops_a_sweep(tmp_path, engine, workers):
     out = tmp_path / 'sweep.json'
     proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.cli', 'sweep', '--n', '40',
-                             '--workers', str(workers), '--json', str(out)],
+                             '--workers', str(workers), '--engine', engine, '--json', str(out)],
                             env=env_for(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
