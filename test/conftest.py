@@ -49,6 +49,7 @@ TEST_MARKS = {
     ('test_config_strict.py', 'test_a_node_refuses'): ('ros',),
     ('test_config_strict.py', 'test_the_schema_agrees'): ('ros', 'sim'),
     ('test_replay.py', ''): ('slow',),
+    ('test_engines.py', 'test_a_rendered_run'): ('sim', 'slow'),
 }
 
 # fast files' tests that take many seconds each: closed loops of the synthetic scene (one is
@@ -63,9 +64,10 @@ SLOW: tuple[str, ...] = tuple(f'test_core_control.py::{name}' for name in (
     'test_same_seed_same_run', 'test_posture_law_stabilises',
 )) + ('test_core_estimation.py::test_planar_homography_is_less_noisy',
       'test_bag.py::test_random_corruption',
-      # synthetic sweeps on a local pool and a Dask LocalCluster
+      # sweeps on a local pool and Dask clusters (a LocalCluster starts in seconds)
       'test_engines.py::test_dask_gives_the_local_pool_results_per_seed',
-      'test_engines.py::test_the_cli_sweep_on_dask_matches_the_local_pool')
+      'test_engines.py::test_the_cli_sweep_on_dask_matches_the_local_pool',
+      'test_engines.py::test_an_existing_cluster_is_used_and_left_running')
 
 MARKERS = {
     'ros': 'starts DDS participants (rclpy Context or node processes)',

@@ -73,6 +73,21 @@ def test_the_rendered_sweep_setup_runs_in_each_dask_worker():
     assert os.getpid() not in {pid for pid, _, _ in out}
 
 
+def test_an_existing_cluster_is_used_and_left_running():
+    """``--scheduler``: the runs go to that cluster's workers; the cluster outlives the sweep."""
+    from dask.distributed import Client, LocalCluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host='127.0.0.1',
+                      dashboard_address=':0') as cluster:
+        with Client(cluster) as client:
+            worker_pids = set(client.run(os.getpid).values())
+            out = collect(worker_pid_and_threads, [0, 1],
+                          engines.Engine('dask', 1, scheduler=cluster.scheduler_address),
+                          setup=sweep_sim._one_thread)
+            assert {pid for pid, _, _ in out} == worker_pids
+            assert [job for _, _, job in out] == [0, 1]
+            assert client.submit(abs, -2).result(timeout=30) == 2  # still serving
+
+
 def test_the_rendered_sweep_goes_through_the_engine(monkeypatch):
     """``run_sweep`` hands its jobs, the rendered run and the setup to ``engines.run``."""
     seen = {}
@@ -128,3 +143,20 @@ def test_the_cli_sweep_on_dask_matches_the_local_pool(tmp_path):
         reports[engine]['report'].pop('wall_s')
     assert canonical(reports['dask']['runs']) == canonical(reports['local']['runs'])
     assert canonical([reports['dask']['report']]) == canonical([reports['local']['report']])
+
+
+def test_a_rendered_run_leaves_nothing_to_the_next_in_its_process():
+    """A worker runs job after job in one world (building one takes seconds): a run must not
+    depend on the runs before it in that process (the world's clock runs on)."""
+    first, second = sweep_sim.jobs_for(2, 4, 'mixed', None, None, duration_s=1.5)
+
+    def without_wall(s):
+        return json.dumps({k: v for k, v in s.items() if k != 'wall_s'}, sort_keys=True)
+
+    sweep_sim._WORLDS.clear()
+    fresh = sweep_sim.run_rendered(second)
+    sweep_sim._WORLDS.clear()
+    sweep_sim.run_rendered(first)
+    after = sweep_sim.run_rendered(second)
+    assert fresh['end_reason'] != 'error', fresh.get('error')
+    assert without_wall(after) == without_wall(fresh)

@@ -105,10 +105,12 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
         world.reset(job.start)
         pipe.start()
         dt = 1.0 / CAMERA_HZ
-        t0 = world.sim_time
         k = 0
         while True:
-            t = t0 + k * dt
+            # stamps from this run's start: the world's clock runs on across the runs of a
+            # process, and an offset would round them differently (a run must be a function
+            # of its job alone, whichever worker ran what before)
+            t = k * dt
             res = pipe.step(world.render(), t)
             pose = world.pose()  # ground truth of this frame: evaluation only
             s, g = res.state, res.geometry
