@@ -14,7 +14,8 @@ so every engine gives the same result per job; only the order of completion diff
 Ctrl-C (``stopping``): worker processes this module starts ignore SIGINT, which a terminal
 sends to the whole process group; the parent stops them on the way out of :func:`run`, so an
 interrupted sweep keeps the runs done and leaves no process behind. On an existing cluster
-the sweep's pending tasks are cancelled and the cluster is left running.
+the sweep's queued tasks are cancelled (a task already running finishes on its worker: Dask
+cannot stop a running function) and the cluster is left running.
 """
 from __future__ import annotations
 
