@@ -392,3 +392,30 @@ def test_posture_law_stabilises_the_unicycle_from_poses_around_the_goal():
             last = (v, w)
             pose = unicycle_step(pose, v, w, 0.1)
         assert math.hypot(pose.x, pose.z) < tol and abs(math.degrees(pose.phi)) < tol_deg, pose
+
+
+def _switches(policy_name: str, counts, t_end: float = 20.0) -> int:
+    """Law switches over ``t_end`` s at 10 Hz of a far view whose F and H inlier counts
+    alternate frame by frame as ``counts`` (pairs) says: the pose, and so the models, stay."""
+    from twoview_servo_ros.core.switching import PolicyConfig
+    pose = P(-1.0, -8.0, 10.0)
+    H = homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, A)
+    ecx, etx = epipoles(pose, A)
+    ctrl = SwitchingController(ControllerConfig(), A, PolicyConfig(name=policy_name))
+    for k in range(int(t_end * 10)):
+        f, h = counts[k % len(counts)]
+        ctrl.step(0.1 * k, TwoViewGeometry(stamp=0.1 * k, n_matches=40, e_cx=ecx, e_tx=etx,
+                                           H=H, f_valid=True, h_valid=True, f_inliers=f,
+                                           h_inliers=h))
+    return len(ctrl.switch_times)
+
+
+def test_inlier_policy_does_not_chatter_on_hovering_counts():
+    """Far views have a few dozen inliers, and their counts jump from frame to frame around
+    the margin (here 24 and 26 F inliers against 20 H, the margin at 25): the law must not
+    switch at every dwell (the rendered runs that lost the target switched 13-21 times), while
+    a clear and lasting change of support still switches it."""
+    assert _switches('inliers', [(24, 20), (26, 20)]) <= 1
+    # epipolar support for 10 s, then clearly planar: exactly the one switch
+    counts = [(40, 20)] * 100 + [(20, 20)] * 100
+    assert _switches('inliers', counts) == 1

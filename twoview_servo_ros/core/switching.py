@@ -21,6 +21,10 @@ from .p3dx import VelocityLimits, saturate
 from .ranges import range_errors
 
 POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homography')
+# The 'inliers' policy compares the inlier counts of F and H averaged over about this long:
+# from 5 m and more a rendered frame has a few dozen inliers, whose per-frame count jumps by
+# 20 %, so raw counts around (1 + inlier_margin) switched the law every min_dwell_s.
+SUPPORT_SMOOTH_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -28,7 +32,8 @@ class PolicyConfig:
     """Settings of the delta selection (config/*.yaml, `policy` keys)."""
 
     name: str = 'inliers'
-    inlier_margin: float = 0.25      # epipolar while F inliers >= (1 + margin) * H inliers
+    inlier_margin: float = 0.25      # epipolar from F inliers >= (1 + margin) * H inliers
+    #                                  on, homography again below (1 + margin / 2) * H inliers
     parallax_px: float = 3.0         # epipolar while off-plane parallax >= this
     epipole_jump_px: float = 40.0    # latch homography once the epipoles jump more than this
     schedule_s: tuple = ()           # switch times of the fixed schedule (Fig. 8)
@@ -100,6 +105,7 @@ class SwitchingController:
         self.converged = False
         self._conv_since: Optional[float] = None
         self.switch_times: list[float] = []
+        self._support: Optional[tuple[float, float, float]] = None  # (F, H, t), smoothed
 
     # ----------------------------------------------------------------- measurement of psi
     def _psi(self, m: Measurement, delta: int) -> tuple[float, str]:
@@ -121,6 +127,26 @@ class SwitchingController:
         """F explains clearly more matches than H (``inlier_margin``): depth off the plane."""
         return g.f_inliers >= (1 + self.policy.inlier_margin) * g.h_inliers
 
+    def _update_support(self, t: float, m: Measurement, g: TwoViewGeometry) -> None:
+        """Inlier counts of the valid models (0 for an invalid one), low-passed with time
+        constant ``SUPPORT_SMOOTH_S``; the 'inliers' policy compares these."""
+        f = float(g.f_inliers) if m.f_valid else 0.0
+        h = float(g.h_inliers) if m.h_valid else 0.0
+        prev = self._support
+        if prev is None or not 0.0 < t - prev[2] <= 1.0:
+            self._support = (f, h, t)
+            return
+        a = min((t - prev[2]) / SUPPORT_SMOOTH_S, 1.0)
+        self._support = (prev[0] + a * (f - prev[0]), prev[1] + a * (h - prev[1]), t)
+
+    def _support_prefers_epipolar(self) -> bool:
+        """F explains clearly more of the (smoothed) matches than H: enter the epipolar law
+        at ``(1 + inlier_margin)`` times H's support, leave it below ``(1 + inlier_margin / 2)``
+        times (a hysteresis band, so that counts hovering at one threshold do not chatter)."""
+        f, h, _ = self._support if self._support is not None else (0.0, 0.0, 0.0)
+        margin = self.policy.inlier_margin * (0.5 if self.delta == EPIPOLAR else 1.0)
+        return f > 0 and f >= (1 + margin) * h
+
     def _policy_choice(self, tau: float, g: TwoViewGeometry, m: Measurement) -> int:
         p = self.policy
         if p.name == 'epipolar':
@@ -131,7 +157,7 @@ class SwitchingController:
             n = sum(1 for ts in p.schedule_s if tau >= ts)
             return p.schedule_start if n % 2 == 0 else 1 - p.schedule_start
         if p.name == 'inliers':
-            return EPIPOLAR if self._f_explains_more(g) else HOMOGRAPHY
+            return EPIPOLAR if self._support_prefers_epipolar() else HOMOGRAPHY
         if p.name == 'parallax':
             return EPIPOLAR if g.parallax_px >= p.parallax_px else HOMOGRAPHY
         # epipole_jump (the paper's real experiment): epipolar until the epipoles jump
@@ -174,6 +200,7 @@ class SwitchingController:
     # ----------------------------------------------------------------- the loop step
     def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
         m = self._filter(Measurement.from_geometry(t, g))
+        self._update_support(t, m, g)
         self._update_rho(m)
         # the epipoles mean something where the scene has depth off the plane; in a planar
         # scene F is degenerate (observe() reads it only with H valid, so h_inliers > 0)
