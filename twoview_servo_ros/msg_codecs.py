@@ -52,6 +52,13 @@ CODEC_NAMES: tuple[str, ...] = (
 )
 
 
+def bind(namespace: dict, codecs: 'Codecs') -> None:
+    """Bind each of ``CODEC_NAMES`` in ``namespace`` (an adapter module's ``globals()``) to
+    the method of ``codecs``: the one list of names, so the two adapters cannot differ."""
+    for name in CODEC_NAMES:
+        namespace[name] = getattr(codecs, name)
+
+
 class MessageTypes(Protocol):
     """What a codec needs of a message library: its classes and its array field types."""
 

@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from ..msg_codecs import BASE_FRAME, TARGET_FRAME, Codecs
+from ..msg_codecs import BASE_FRAME, CODEC_NAMES, TARGET_FRAME, Codecs, bind
 
-__all__ = ['BASE_FRAME', 'CODECS', 'TARGET_FRAME', 'RclpyTypes']
+__all__ = ['BASE_FRAME', 'CODECS', 'TARGET_FRAME', 'RclpyTypes', *CODEC_NAMES]
 
 
 class RclpyTypes:
@@ -49,28 +49,4 @@ class RclpyTypes:
 
 
 CODECS = Codecs(RclpyTypes())
-
-stamp_to_sec = CODECS.stamp_to_sec
-sec_to_stamp = CODECS.sec_to_stamp
-stamp_to_ns = CODECS.stamp_to_ns
-ns_to_stamp = CODECS.ns_to_stamp
-header = CODECS.header
-header_stamp_ns = CODECS.header_stamp_ns
-image_msg_to_array = CODECS.image_msg_to_array
-array_to_image_msg = CODECS.array_to_image_msg
-compressed_msg_to_array = CODECS.compressed_msg_to_array
-array_to_compressed_msg = CODECS.array_to_compressed_msg
-camera_info_to_camera = CODECS.camera_info_to_camera
-camera_to_camera_info = CODECS.camera_to_camera_info
-geometry_to_msg = CODECS.geometry_to_msg
-geometry_from_msg = CODECS.geometry_from_msg
-state_to_msg = CODECS.state_to_msg
-state_from_msg = CODECS.state_from_msg
-matches_to_msg = CODECS.matches_to_msg
-matches_from_msg = CODECS.matches_from_msg
-twist_to_msg = CODECS.twist_to_msg
-twist_from_msg = CODECS.twist_from_msg
-pose_to_msg = CODECS.pose_to_msg
-pose_from_msg = CODECS.pose_from_msg
-odometry_to_msg = CODECS.odometry_to_msg
-odometry_from_msg = CODECS.odometry_from_msg
+bind(globals(), CODECS)  # stamp_to_sec, image_msg_to_array, ... (CODEC_NAMES)
