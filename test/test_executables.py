@@ -102,7 +102,9 @@ def test_node_in_graph(procs, probe, module):
     assert ok, f'{name} not in the graph'
     if service is None:
         return
-    res = call(probe, service, 20.0)
+    # the sim builds its world (textures, meshes) after its node appears: seconds unloaded,
+    # 17 s measured on a machine at load 10, so the first wait is generous
+    res = call(probe, service, 60.0)
     # the matcher can take a target only once a frame of the (real-time) sim has come: ask
     # again until one has; it must then succeed (the sim publishes at 10 Hz)
     end = time.monotonic() + 30.0
