@@ -64,6 +64,8 @@ def test_bar_on_a_terminal_and_not_with_quiet(monkeypatch):
     tty = os.fdopen(slave, 'w')
     try:
         monkeypatch.setattr(sys, 'stderr', tty)
+        # the CLI's last -q in this process (another test's in-process run) must not decide
+        monkeypatch.setitem(report._progress, 'on', None)
         assert report.progress_enabled()
         assert not report.progress_enabled(quiet=True)
         with report.bar(3, 'sweep') as b:
