@@ -355,7 +355,8 @@ def test_lost_target_stops_reports_and_resumes():
     try:
         tgt, cur = plane_pair()
         matcher.matcher.set_target(tgt, True)
-        feed(cur, moving, 15.0)
+        # moving, and a servo/state heard (its subscription may match after cmd_vel's)
+        feed(cur, lambda s: moving(s) and bool(states), 15.0)
         assert states[-1][1]['delta'] >= 0, states[-1]
         # the target leaves the view
         lost = feed(grey, answered, 10.0)
