@@ -375,6 +375,20 @@ def test_posture_law_heads_for_the_goal_and_reverses_past_it():
     assert v > 0 and w > 0  # phi > 0 heads towards -x (eq. 2: dx/dt = -v sin phi)
 
 
+def test_posture_law_is_continuous_with_the_goal_beside_the_robot():
+    """Parked 2.4 cm beside the goal, the camera (ahead of the axle) swings ahead of and behind
+    it as the robot turns: the observed z crosses 0 and the goal's bearing crosses -90 deg.
+    The steering must not jump there (the old law flipped the faded bearing by pi s: w jumped
+    by 0.03 rad/s at the crossing, and the rendered run hunted +-1.5 deg in heading)."""
+    from twoview_servo_ros.core.controllers import PoseHomographyController
+    c = PoseHomographyController(ControllerConfig(), A)
+    ws = [c.polar(_pose_measurement(-0.024, z, 0.5))[1] for z in (-2e-4, -1e-4, 1e-4, 2e-4)]
+    steps = np.abs(np.diff(ws))
+    assert steps.max() < 1e-3, ws
+    # and it turns the heading home (w < 0 at phi > 0), not toward the lateral residual
+    assert all(w < 0 for w in ws), ws
+
+
 def test_posture_law_stabilises_the_unicycle_from_poses_around_the_goal():
     """Exact pose measurements, eq. 2 integrated: the law alone brings the robot home."""
     from twoview_servo_ros.core.controllers import PoseHomographyController

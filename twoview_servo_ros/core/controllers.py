@@ -532,7 +532,13 @@ class PoseHomographyController(HomographyController):
             sw = (e * e / (e * e + c.pose_e0_m ** 2)) ** 2
         th_line = theta - math.pi if theta > math.pi / 2 else (
             theta + math.pi if theta <= -math.pi / 2 else theta)
-        th_s = sw * th_line
+        # The line's sign is undefined with the goal beside the robot (th_line -> +-pi/2):
+        # a robot parked with a lateral residual, its camera swinging ahead of and behind the
+        # goal as it turns, flipped th_s by pi sw and hunted in heading (rendered (1,-3,0):
+        # +-1.5 deg, w jumping by 0.12 rad/s). Near the goal (sw small) the bearing is
+        # weighted by cos^2 th_line, which vanishes there; far away (sw -> 1) it is unchanged.
+        side = 1.0 - (1.0 - math.cos(th_line) ** 2) * (1.0 - sw)
+        th_s = sw * side * th_line
         a_s = wrap_angle(th_s - phi)
         sinc = math.sin(a_s) / a_s if abs(a_s) > 1e-9 else 1.0
         v = c.pose_gamma * e * math.cos(a)
