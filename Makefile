@@ -21,8 +21,7 @@ $(STAMP): setup.py setup.cfg package.xml
 # 130 = stopped with Ctrl-C (the run so far is in the summary, end_reason interrupted)
 demo: $(STAMP)
 	mkdir -p $(OUT)
-	$(VENV)/bin/twoview-servo sim --params config/sim_demo.yaml --json $(OUT)/demo.json \
-	    --plot $(OUT)/demo.png; \
+	$(VENV)/bin/twoview-servo sim --json $(OUT)/demo.json --plot $(OUT)/demo.png; \
 	rc=$$?; if [ $$rc -eq 3 ]; then echo "demo: not converged, see $(OUT)/demo.json" >&2; \
 	elif [ $$rc -eq 130 ]; then echo "demo: interrupted, the run so far is in $(OUT)/demo.json" >&2; fi; \
 	exit $$rc

@@ -38,8 +38,8 @@
       blend_s: 8.0          # s, fade-out of the continuity offset after a switch
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late
       e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular (-> homography)
-      converge_pose_m: 0.01  # m, pose law: converged within this distance (observed pose)
-      converge_phi_deg: 0.25 # deg, pose law: and this heading
+      converge_pose_m: 0.02  # m, pose law: converged within this distance (observed pose)
+      converge_phi_deg: 0.5  # deg, pose law: and this heading
       converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554), paper law
       converge_h33: 0.002
       converge_hold_s: 2.0
@@ -62,7 +62,7 @@
       h_prior_keep: 0.7     # keep last frame's plane while it has 70 % of the best support
       seed: 0
     matcher:
-      detector: orb         # see core.features.available_detectors()
+      detector: sift        # scale-robust: ORB (3 levels) matches 6-11 F inliers at 7-20 m
       n_features: 1000
       ratio: 0.8            # Lowe's ratio test
       cross_check: true

@@ -165,9 +165,9 @@ def test_config_validation(kwargs: dict, match: str) -> None:
 
 
 def test_config_from_dict() -> None:
-    c = MatcherConfig.from_dict({'detector': 'sift', 'ratio': 0.7})
-    assert c.detector == 'sift' and c.ratio == 0.7 and not c.binary
-    assert MatcherConfig().binary
+    c = MatcherConfig.from_dict({'detector': 'orb', 'ratio': 0.7})
+    assert c.detector == 'orb' and c.ratio == 0.7 and c.binary
+    assert MatcherConfig().detector == 'sift' and not MatcherConfig().binary
     with pytest.raises(ValueError, match=r"unknown matcher settings \['n_feature'\]"):
         MatcherConfig.from_dict({'n_feature': 10})
     assert {'orb', 'sift'} <= set(available_detectors())

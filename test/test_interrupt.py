@@ -76,8 +76,7 @@ def start_sim(tmp_path: Path, *extra: str, domain_id: int = SIGINT_DOMAIN_ID):
                                      (signal.SIGINT, signal.SIGINT)],
                          ids=['sigint', 'sigterm', 'sigint_twice'])
 def test_signal_stops_a_sim_run(tmp_path, signals):
-    proc = start_sim(tmp_path, '--start', '1', '-3', '0', '--params',
-                     str(ROOT / 'config' / 'sim_demo.yaml'), '--duration', '100')
+    proc = start_sim(tmp_path, '--start', '1', '-3', '0', '--duration', '100')
     stderr = tmp_path / 'stderr.txt'
     try:
         wait_for(lambda: 'servo started' in stderr.read_text(), 180, 'servo start', proc)

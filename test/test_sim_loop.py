@@ -1,7 +1,8 @@
 """The whole loop through the ROS 2 nodes, each its own process, in the PyBullet world.
 
-SLOW: the closed-loop test simulates up to 1.25 T2 (100 s) in lockstep, about 1-3 minutes of
-wall time on two cores; the determinism test runs two short loops (about 10 s each).
+SLOW: each closed-loop test simulates up to 120 s (180 s with the fault) in lockstep, about
+5-8 minutes of wall time on two cores (SIFT takes about 0.25 s a frame); the determinism test
+runs two short loops (about 10 s each).
 Deselect with ``-k 'not closed_loop'`` for a quick run.
 """
 import json
@@ -51,14 +52,14 @@ def test_lockstep_runs_are_deterministic(tmp_path):
     assert np.hypot(*(ta[n - 1, 1:3] - ta[0, 1:3])) > 1e-3
 
 
-def test_closed_loop_from_paper_start(tmp_path):
-    """The rendered loop through the four node processes from the paper's real start
-    (1, -3, 0 deg), mixed scene, with config/sim_demo.yaml (what `make demo` runs): it ends
-    within 5 cm and 1 deg of the target by ground truth, by its own image-based verdict, and
-    on the way every frame is answered, the commands respect the P3-DX limits and are
-    continuous at the switches."""
-    s = run_sim(tmp_path, 'loop', 104, '--start', '1', '-3', '0', '--scene', 'mixed',
-                '--params', str(ROOT / 'config' / 'sim_demo.yaml'), '--duration', '110')
+def test_closed_loop_from_an_untuned_start(tmp_path):
+    """The rendered loop through the four node processes with the package defaults, from
+    (-1.5, -4, -8 deg) in the mixed scene: not the demo's start, and the one the old per-start
+    tuning file sent 11 cm off (and the defaults of then 69 cm). It ends within 5 cm and 1 deg
+    of the target by ground truth, by its own image-based verdict, and on the way every frame
+    is answered, the commands respect the P3-DX limits and are continuous at the switches."""
+    s = run_sim(tmp_path, 'loop', 104, '--start', '-1.5', '-4', '-8', '--scene', 'mixed',
+                '--duration', '120')
     assert s['latency_ms']['median'] > 0 and s['loop_rate_hz'] > 0
     rows = s['rows']
     n_expected = int(s['duration_s'] * 10) - 5  # 10 Hz camera, lockstep: no frame lost
@@ -111,8 +112,7 @@ def test_matcher_killed_and_restarted_mid_run(tmp_path):
     re-published): zero commands from the watchdog during the outage, the other nodes live
     on, the robot drives again afterwards and still converges to the target."""
     s = run_sim(tmp_path, 'fault', FAULT_DOMAIN_ID, '--start', '1', '-3', '0', '--scene',
-                'mixed', '--params', str(ROOT / 'config' / 'sim_demo.yaml'),
-                '--duration', '180', '--fault-kill-matcher', '8', '3',
+                'mixed', '--duration', '180', '--fault-kill-matcher', '8', '3',
                 '--lockstep-timeout', '0.5')
     f = s['fault']
     assert f['applied'] == 'restarted', f

@@ -89,8 +89,8 @@ class ControllerConfig:
     focal_prior: float = 0.05
     focal_band: float = 0.15
     scale_online: bool = False
-    converge_pose_m: float = 0.01
-    converge_phi_deg: float = 0.25
+    converge_pose_m: float = 0.02
+    converge_phi_deg: float = 0.5
     converge_h13_px: float = 2.0
     converge_h33: float = 0.002
     converge_hold_s: float = 2.0

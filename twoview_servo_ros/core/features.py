@@ -53,7 +53,7 @@ class MatcherConfig:
       ``sift_contrast_threshold``: SIFT's contrast threshold.
     """
 
-    detector: str = 'orb'
+    detector: str = 'sift'
     n_features: int = 1000
     ratio: float = 0.8
     cross_check: bool = True

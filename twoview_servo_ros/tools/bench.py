@@ -38,8 +38,8 @@ What is measured (all in one run, so the figures share the machine's load):
    the choice of plane. ``final_error_m`` is the
    final distance to the target of a closed loop run with each configuration: ``--loop sim``
    runs it in the PyBullet world in this process (10 Hz camera, the core objects the nodes
-   use, the controller of ``--loop-params``, by default config/sim_demo.yaml: the tuning the
-   demo runs the rendered scene with, both configurations under it), ``--loop synth`` in the
+   use, the controller of ``--loop-params``, by default the params file's, both
+   configurations under it), ``--loop synth`` in the
    synthetic point loop (``core.synthetic``) with each
    configuration's estimator settings and, as pixel noise, the median RMS Sampson residual
    its matches had on the bench frames.
@@ -100,7 +100,7 @@ from ..core.estimation import EstimatorConfig, TwoViewEstimator
 from ..core.features import FeatureMatcher, to_grey
 from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
-from ..core.params import config_path, default_params_path, node_configs, overlay_files
+from ..core.params import default_params_path, node_configs, overlay_files
 from ..core.switching import SwitchingController
 from ..dds import apply_one_host_profile
 
@@ -119,7 +119,6 @@ LOAD_TARGETS = {
     'latency_p99_ms': 1000.0,        # image stamp -> cmd_vel, bounded
 }
 START = Pose2D(1.0, -3.0, 0.0)
-SIM_LOOP_PARAMS = 'sim_demo.yaml'  # the rendered loop runs the demo's tuning (README)
 CAMERA_HZ = 10.0
 STAGES = ('image_conversion', 'detect_describe', 'match', 'F', 'H', 'estimate_other',
           'controller', 'message_encoding')
@@ -159,8 +158,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='simulated seconds of the closed loop (default 1.5 controller.T2, as '
                    'sim and synth; quick 10)')
     p.add_argument('--loop-params', default=None, type=T.existing_path,
-                   help='params YAML of the closed loop (default: config/sim_demo.yaml, made '
-                   'for the rendered scene, with --loop sim; the --params file with synth)')
+                   help='params YAML of the closed loop (default: the --params file)')
     p.add_argument('--no-ros', action='store_true', help='skip the ROS measurements')
     p.add_argument('--rates', type=T.positive_float, nargs='+', default=[30.0, 60.0],
                    help='image rates (Hz) for the ROS measurements')
@@ -580,13 +578,17 @@ class BaselinePipeline:
 
 
 class StrongBaselinePipeline(BaselinePipeline):
-    """The best standard OpenCV pipeline a user would write: the target's ORB features
-    computed once, brute-force Hamming knn with Lowe's ratio test, F by ``USAC_MAGSAC``, H by
+    """The best standard OpenCV pipeline a user would write: the target's features computed
+    once, brute-force knn with Lowe's ratio test, F by ``USAC_MAGSAC``, H by
     ``findHomography(USAC_MAGSAC)``.
 
-    ORB is OpenCV's default except ``nfeatures``, set to ours (``matcher.n_features``) so both
-    spend the same keypoint budget; the ratio and the F / H thresholds are ours too (the
-    params file's ``matcher.ratio``, ``estimator.f_threshold_px``, ``h_threshold_px``).
+    The detector is ours (``matcher.detector``: SIFT by default, ORB when the params file says
+    so). The far views of the rendered world need SIFT's scale range (README, "Far starts"),
+    so a user would pick it for either pipeline, and the comparison is of the matching and
+    estimation around it. Else OpenCV's defaults, except ``nfeatures``, set to ours
+    (``matcher.n_features``) so both spend the same keypoint budget; the norm is Hamming for
+    ORB, L2 for SIFT; the ratio and the F / H thresholds are ours too (the params file's
+    ``matcher.ratio``, ``estimator.f_threshold_px``, ``h_threshold_px``).
     """
 
     name = 'strong'
@@ -602,25 +604,32 @@ class StrongBaselinePipeline(BaselinePipeline):
         self.F_THRESHOLD_PX = float(e.f_threshold_px)
         self.H_THRESHOLD_PX = float(e.h_threshold_px)
         self.F_CONFIDENCE = 0.99
-        self.orb = cv2.ORB_create(nfeatures=int(m.n_features))
-        self.bf = cv2.BFMatcher(cv2.NORM_HAMMING)
+        if m.detector == 'orb':
+            self.detector = cv2.ORB_create(nfeatures=int(m.n_features))
+            self.bf, norm = cv2.BFMatcher(cv2.NORM_HAMMING), 'Hamming'
+        elif m.detector == 'sift':
+            self.detector = cv2.SIFT_create(nfeatures=int(m.n_features))
+            self.bf, norm = cv2.BFMatcher(cv2.NORM_L2), 'L2'
+        else:
+            raise ValueError('the strong baseline offers orb and sift, the params file says '
+                             f'matcher.detector {m.detector!r}')
         self.min_inliers = e.min_inliers
         self.min_matches = e.min_matches
-        self.kp_t, self.des_t = self.orb.detectAndCompute(
+        self.kp_t, self.des_t = self.detector.detectAndCompute(
             cv2.cvtColor(target_rgb, cv2.COLOR_RGB2GRAY), None)
         self.n_target = len(self.kp_t)
         self.pt_t = np.float32([k.pt for k in self.kp_t]).reshape(-1, 2)
-        self.describe = (f'orb nfeatures {m.n_features} (else OpenCV defaults), BF Hamming '
-                         f'knn ratio {self.RATIO}, F USAC_MAGSAC {self.F_THRESHOLD_PX} px conf '
-                         f'{self.F_CONFIDENCE}, H USAC_MAGSAC {self.H_THRESHOLD_PX} px; target '
-                         'features computed once')
+        self.describe = (f'{m.detector} nfeatures {m.n_features} (else OpenCV defaults), BF '
+                         f'{norm} knn ratio {self.RATIO}, F USAC_MAGSAC '
+                         f'{self.F_THRESHOLD_PX} px conf {self.F_CONFIDENCE}, H USAC_MAGSAC '
+                         f'{self.H_THRESHOLD_PX} px; target features computed once')
 
     def geometry(self, msg: Any, timer: Timer, stamp: float) -> TwoViewGeometry:
         t0 = time.perf_counter()
         grey = cv2.cvtColor(self.codec.image_array(msg), cv2.COLOR_RGB2GRAY)
         t1 = time.perf_counter()
         timer.add('image_conversion', t1 - t0)
-        kp, des = self.orb.detectAndCompute(grey, None)
+        kp, des = self.detector.detectAndCompute(grey, None)
         t2 = time.perf_counter()
         timer.add('detect_describe', t2 - t1)
         good = []
@@ -1463,8 +1472,7 @@ def _run(args: argparse.Namespace) -> int:
             log('profiling')
             results['profile'] = {p.name: profile_pipeline(p, msgs, configs, camera)
                                   for p in (ours, base, strong)}
-        loop_file = str(args.loop_params or (config_path(SIM_LOOP_PARAMS) if loop == 'sim'
-                                             else params_file))
+        loop_file = str(args.loop_params or params_file)
         loop_cfg = node_configs(loop_file)[0]
         dur = args.loop_duration or (10.0 if quick else 1.5 * loop_cfg['controller'].T2)
         if loop == 'sim':
