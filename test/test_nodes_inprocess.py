@@ -97,12 +97,15 @@ def spin_until(executor, cond, timeout_s: float) -> bool:
     return False
 
 
-def make_pipeline(ctx):
+def make_pipeline(ctx, detector=None):
+    """The three nodes on one executor, the package defaults but for the camera, autostart
+    and, where given, ``matcher.detector``."""
     over = [Parameter('autostart', value=True), Parameter('watchdog_timeout_s', value=0.5),
             Parameter('camera.alpha_x', value=CAM.alpha_x)]
     cam = [Parameter(f'camera.{k}', value=getattr(CAM, k))
            for k in ('alpha_x', 'alpha_y', 'cx', 'cy', 'width', 'height')]
-    matcher = MatcherNode(context=ctx)
+    mover = [] if detector is None else [Parameter('matcher.detector', value=detector)]
+    matcher = MatcherNode(context=ctx, parameter_overrides=mover)
     estimator = EstimatorNode(context=ctx, parameter_overrides=cam)
     controller = ControllerNode(context=ctx, parameter_overrides=over)
     probe = Probe(ctx)
@@ -167,7 +170,10 @@ def test_bad_image_is_counted_not_fatal(ctx):
 
 
 def test_controller_zero_when_geometry_stops(ctx):
-    ex, matcher, estimator, controller, probe = make_pipeline(ctx)
+    # ORB: on one executor the matcher's callbacks pace everything, and SIFT on a loaded
+    # machine (0.5-1 s a frame) answers slower than the 0.5 s watchdog even while images
+    # flow; this test is of the watchdog, which needs geometry faster than its timeout
+    ex, matcher, estimator, controller, probe = make_pipeline(ctx, detector='orb')
     try:
         tgt, cur = plane_pair()
         matcher.matcher.set_target(tgt, True)
