@@ -39,7 +39,7 @@
       horizon_min_s: 20.0   # s, least time left to the homography when it starts late
       e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular (-> homography)
       converge_pose_m: 0.02  # m, pose law: converged within this distance (observed pose)
-      converge_phi_deg: 0.5  # deg, pose law: and this heading
+      converge_phi_deg: 0.5  # deg, and heading, for 5 converge_hold_s (or half both for 1)
       converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554), paper law
       converge_h33: 0.002
       converge_hold_s: 2.0

@@ -433,3 +433,29 @@ def test_inlier_policy_does_not_chatter_on_hovering_counts():
     # epipolar support for 10 s, then clearly planar: exactly the one switch
     counts = [(40, 20)] * 100 + [(20, 20)] * 100
     assert _switches('inliers', counts) == 1
+
+
+def _first_verdict_s(pose, t_end: float = 20.0):
+    """Servo time of the first converged verdict for a robot held still at ``pose`` (the
+    images exact, the homography law from the start), None within ``t_end``."""
+    from twoview_servo_ros.core.switching import PolicyConfig
+    H = homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, A)
+    ctrl = SwitchingController(ControllerConfig(), A, PolicyConfig(name='homography'))
+    for k in range(int(t_end * 10)):
+        t = 0.1 * k
+        ctrl.step(t, TwoViewGeometry(stamp=t, n_matches=200, e_cx=math.nan, e_tx=math.nan,
+                                     H=H, f_valid=False, h_valid=True, f_inliers=0,
+                                     h_inliers=200))
+        if ctrl.converged:
+            return t
+    return None
+
+
+def test_verdict_two_tiers():
+    """Inside half the tolerances (0.8 cm, 0.1 deg) the verdict takes converge_hold_s (2 s);
+    inside the whole ones only (1.5 cm: a run hovering in image noise) it takes 5 times that;
+    outside them (3 cm) it never fires."""
+    near, band, out = (_first_verdict_s(P(0.0, z, 0.1)) for z in (-0.008, -0.015, -0.03))
+    assert near is not None and 2.0 <= near < 4.0, near
+    assert band is not None and 10.0 <= band < 13.0, band
+    assert out is None

@@ -309,8 +309,9 @@ class HomographyController(_Tracker):
                 structure: bool = False) -> None:
         """Each frame, with the command in force; Table 1's law keeps no pose."""
 
-    def at_goal(self, tau: float, m: Measurement) -> bool:
-        """At the goal by the images: past T2, h13 -> 0 and h33 -> 1 within the tolerances."""
+    def at_goal(self, tau: float, m: Measurement, scale: float = 1.0) -> bool:
+        """At the goal by the images: past T2, h13 -> 0 and h33 -> 1 within the tolerances.
+        One tier: ``scale`` (the pose law's inner band) does not apply to these."""
         c = self.cfg
         return bool(tau >= self.traj.t2 and abs(m.h13) < c.converge_h13_px
                     and abs(m.h33 - 1.0) < c.converge_h33)
@@ -566,11 +567,11 @@ class PoseHomographyController(HomographyController):
         """The observer's pose (x, z, phi) in the target frame (m, m, rad), None before H."""
         return self._obs
 
-    def at_goal(self, tau: float, m: Measurement) -> bool:
-        """The observed pose (from the images) within the convergence tolerances; the pose
-        law needs no clock."""
+    def at_goal(self, tau: float, m: Measurement, scale: float = 1.0) -> bool:
+        """The observed pose (from the images) within the convergence tolerances (times
+        ``scale``); the pose law needs no clock."""
         if self._obs is None:
             return False
         x, z, phi = self._obs
-        return bool(math.hypot(x, z) < self.cfg.converge_pose_m
-                    and abs(math.degrees(phi)) < self.cfg.converge_phi_deg)
+        return bool(math.hypot(x, z) < scale * self.cfg.converge_pose_m
+                    and abs(math.degrees(phi)) < scale * self.cfg.converge_phi_deg)

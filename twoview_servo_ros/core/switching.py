@@ -25,6 +25,8 @@ POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homo
 # from 5 m and more a rendered frame has a few dozen inliers, whose per-frame count jumps by
 # 20 %, so raw counts around (1 + inlier_margin) switched the law every min_dwell_s.
 SUPPORT_SMOOTH_S = 1.0
+# the verdict's outer tier: within the whole tolerances for this many converge_hold_s
+SETTLE_HOLDS = 5
 
 
 @dataclass(frozen=True)
@@ -103,7 +105,8 @@ class SwitchingController:
         self._frame_dt = 0.1
         self._mf: Optional[dict] = None  # alpha-beta state per output: (value, rate, t)
         self.converged = False
-        self._conv_since: Optional[float] = None
+        self._conv_since: Optional[float] = None   # inside half the tolerances since
+        self._settle_since: Optional[float] = None  # inside the whole tolerances since
         self.switch_times: list[float] = []
         self._support: Optional[tuple[float, float, float]] = None  # (F, H, t), smoothed
 
@@ -321,15 +324,22 @@ class SwitchingController:
             self.hom.start(tau, m, T1=0.0, T2=c.horizon_min_s)
 
     def _update_convergence(self, tau: float, m: Measurement) -> None:
+        """The verdict, in two tiers: within half the tolerances for ``converge_hold_s``
+        (a run still closing in stops there), or within the whole tolerances for
+        ``SETTLE_HOLDS`` times that (a run whose image noise keeps it hovering inside them:
+        the rendered world's pose from H wanders by 1-2 cm). A noise-free run crosses the
+        outer band in a few seconds and stops at the inner one."""
         c = self.cfg
-        done = self.delta == HOMOGRAPHY and m.h_valid and self.hom.at_goal(tau, m)
-        if done:
-            if self._conv_since is None:
-                self._conv_since = tau
-            if tau - self._conv_since >= c.converge_hold_s:
-                self.converged = True
-        elif not self.converged:
-            self._conv_since = None
+        live = self.delta == HOMOGRAPHY and m.h_valid
+        for tier, scale, hold in (('_conv_since', 0.5, c.converge_hold_s),
+                                  ('_settle_since', 1.0, SETTLE_HOLDS * c.converge_hold_s)):
+            if live and self.hom.at_goal(tau, m, scale):
+                if getattr(self, tier) is None:
+                    setattr(self, tier, tau)
+                if tau - getattr(self, tier) >= hold:
+                    self.converged = True
+            elif not self.converged:
+                setattr(self, tier, None)
 
     def _phase(self, tau: float, active) -> str:
         tr = active.traj
