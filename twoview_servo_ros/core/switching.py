@@ -25,8 +25,8 @@ POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homo
 # from 5 m and more a rendered frame has a few dozen inliers, whose per-frame count jumps by
 # 20 %, so raw counts around (1 + inlier_margin) switched the law every min_dwell_s.
 SUPPORT_SMOOTH_S = 1.0
-# the verdict's outer tier: within the whole tolerances for this many converge_hold_s
-SETTLE_HOLDS = 5
+# the verdict's tiers: (fraction of the tolerances, multiple of converge_hold_s to stay inside)
+VERDICT_TIERS = ((0.5, 1.0), (1.0, 5.0))
 
 
 @dataclass(frozen=True)
@@ -105,8 +105,8 @@ class SwitchingController:
         self._frame_dt = 0.1
         self._mf: Optional[dict] = None  # alpha-beta state per output: (value, rate, t)
         self.converged = False
-        self._conv_since: Optional[float] = None   # inside half the tolerances since
-        self._settle_since: Optional[float] = None  # inside the whole tolerances since
+        # since when the verdict's measure has been inside each of VERDICT_TIERS
+        self._inside_since: list[Optional[float]] = [None] * len(VERDICT_TIERS)
         self.switch_times: list[float] = []
         self._support: Optional[tuple[float, float, float]] = None  # (F, H, t), smoothed
 
@@ -324,22 +324,20 @@ class SwitchingController:
             self.hom.start(tau, m, T1=0.0, T2=c.horizon_min_s)
 
     def _update_convergence(self, tau: float, m: Measurement) -> None:
-        """The verdict, in two tiers: within half the tolerances for ``converge_hold_s``
-        (a run still closing in stops there), or within the whole tolerances for
-        ``SETTLE_HOLDS`` times that (a run whose image noise keeps it hovering inside them:
+        """The verdict, in the tiers of ``VERDICT_TIERS``: within half the tolerances for
+        ``converge_hold_s`` (a run still closing in stops there), or within the whole
+        tolerances for 5 times that (a run whose image noise keeps it hovering inside them:
         the rendered world's pose from H wanders by 1-2 cm). A noise-free run crosses the
         outer band in a few seconds and stops at the inner one."""
-        c = self.cfg
         live = self.delta == HOMOGRAPHY and m.h_valid
-        for tier, scale, hold in (('_conv_since', 0.5, c.converge_hold_s),
-                                  ('_settle_since', 1.0, SETTLE_HOLDS * c.converge_hold_s)):
+        for i, (scale, holds) in enumerate(VERDICT_TIERS):
             if live and self.hom.at_goal(tau, m, scale):
-                if getattr(self, tier) is None:
-                    setattr(self, tier, tau)
-                if tau - getattr(self, tier) >= hold:
+                if self._inside_since[i] is None:
+                    self._inside_since[i] = tau
+                if tau - self._inside_since[i] >= holds * self.cfg.converge_hold_s:
                     self.converged = True
             elif not self.converged:
-                setattr(self, tier, None)
+                self._inside_since[i] = None
 
     def _phase(self, tau: float, active) -> str:
         tr = active.traj

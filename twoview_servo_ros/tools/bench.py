@@ -604,15 +604,14 @@ class StrongBaselinePipeline(BaselinePipeline):
         self.F_THRESHOLD_PX = float(e.f_threshold_px)
         self.H_THRESHOLD_PX = float(e.h_threshold_px)
         self.F_CONFIDENCE = 0.99
-        if m.detector == 'orb':
-            self.detector = cv2.ORB_create(nfeatures=int(m.n_features))
-            self.bf, norm = cv2.BFMatcher(cv2.NORM_HAMMING), 'Hamming'
-        elif m.detector == 'sift':
-            self.detector = cv2.SIFT_create(nfeatures=int(m.n_features))
-            self.bf, norm = cv2.BFMatcher(cv2.NORM_L2), 'L2'
-        else:
+        factory = {'orb': cv2.ORB_create, 'sift': cv2.SIFT_create}.get(m.detector)
+        if factory is None:
             raise ValueError('the strong baseline offers orb and sift, the params file says '
                              f'matcher.detector {m.detector!r}')
+        self.detector = factory(nfeatures=int(m.n_features))
+        # the norm of our matcher's descriptors (MatcherConfig.binary: Hamming for ORB)
+        norm = 'Hamming' if m.binary else 'L2'
+        self.bf = cv2.BFMatcher(cv2.NORM_HAMMING if m.binary else cv2.NORM_L2)
         self.min_inliers = e.min_inliers
         self.min_matches = e.min_matches
         self.kp_t, self.des_t = self.detector.detectAndCompute(
