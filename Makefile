@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 OUT ?= out
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
-.PHONY: venv demo test test-fast synth paper sweep bench load mutate clean colcon
+.PHONY: venv demo test test-fast synth paper sweep bench load mutate docs clean colcon
 
 venv: $(STAMP)
 
@@ -50,6 +50,10 @@ load: $(STAMP)
 mutate: $(STAMP)
 	mkdir -p $(OUT)
 	$(PY) -m twoview_servo_ros.tools.mutate --json $(OUT)/mutate.json
+
+# the README's parameter table and the params file's /** block, from core/schema.py
+docs: $(STAMP)
+	$(PY) -m twoview_servo_ros.tools.schema_docs
 
 test: $(STAMP)
 	$(PY) -m pytest -q test

@@ -1,76 +1,91 @@
 # Parameters of the whole pipeline (ROS 2 params file).
 # Load with: ros2 run twoview_servo_ros <node> --ros-args --params-file config/twoview_servo.yaml
 # The non-ROS tools read the same file: twoview-servo synth --params config/twoview_servo.yaml
+# The /** block is written from core/schema.py (python -m twoview_servo_ros.tools.schema_docs):
+# edit the dataclass default, core/ranges.py or core/schema.py, not these lines.
 /**:
   ros__parameters:
     controller:
-      T1: 40.0              # s, end of the pre-phase (eq. 6, 12)
-      T2: 80.0              # s, the outputs reach their final values (eq. 4, 5, 10, 11)
-      k_c: 0.5              # 1/s, gain on e_cx (Table 1)
-      k_t: 0.5              # 1/s, gain on e_tx
-      k_13: 0.2             # 1/s, gain on h13
-      k_33: 0.2             # 1/s, gain on h33
-      rho: 10.0             # m, magnitude of the constant replacing the distance (Table 1)
-      d_over_nz: -8.0       # m, the constant d_pi / n_z (negative: plane ahead of the target)
-      rho_mode: constant    # constant (Table 1) | homography (the distance from H, >= rho_min)
-      rho_min: 0.3          # m
-      epipolar_increment: 0.1
-      h13_goal: psi         # 'paper' (-2/3 h13(0)) or 'psi' (h13 = gain alpha psi at T1)
-      h13_psi_gain: 2.0
-      h13_taper: false      # fade eq. 10 out over the last horizon_min_s before T2
-      output_filter: 1.0    # alpha-beta tracking of the measured outputs (1: none)
-      homography_law: pose  # pose (posture law on the pose from H) | paper (Table 1, eq. 10-12)
-      pose_gamma: 0.15      # 1/s, v = gamma e cos(a) (Aicardi et al. 1995)
-      pose_k: 0.6           # 1/s, w = k a + gamma cos(a) sin(a) / a (a + h theta)
-      pose_h: 1.5
-      pose_e0_m: 0.07       # m, the goal's bearing fades out within about this distance
-      pose_fade: quartic    # quartic | hold (no bearing within pose_e0_m, full beyond 2x)
-      pose_blend_s: 2.0     # s, fade-out of the continuity offset of the pose law
-      pose_filter_xz: 0.1   # pose observer: correction gain of x, z (prediction: the command)
+      T1: 40.0  # s: end of the pre-phase (eq. 6, 12); 0 skips it
+      T2: 80.0  # s: time at which the outputs reach their goal (eq. 4, 5, 10, 11)
+      k_c: 0.5  # 1/s: gain on e_cx, epipolar law (Table 1)
+      k_t: 0.5  # 1/s: gain on e_tx, epipolar law (Table 1)
+      k_13: 0.2  # 1/s: gain on h13, homography law (Table 1)
+      k_33: 0.2  # 1/s: gain on h33, homography law (Table 1)
+      rho: 10.0  # m: magnitude of the constant that replaces the unknown distance (Table 1)
+      rho_mode: constant  # constant: rho as set; homography: the distance measured from H (eq. 9), at least rho_min
+      rho_min: 0.3  # m: least distance taken from H with rho_mode homography
+      d_over_nz: -8.0  # m: d_pi / n_z of the scene plane (eq. 9), negative for a plane ahead; the prior of scale_online
+      epipolar_increment: 0.1  # pre-phase rise of e_tx: e_tx^d(T1/2) = (1 + increment) e_tx(0) (eq. 6; the paper: 10 %)
+      h13_T1_ratio: -0.6666666666666666  # h13^d(T1) / h13(0) with h13_goal 'paper' (eq. 12: -2/3)
+      h13_goal: psi  # paper: h13^d(T1) = h13_T1_ratio h13(0); psi: h13^d(T1) = h13_psi_gain alpha_x psi(0), whatever the plane distance
+      h13_psi_gain: 2.0  # c = h13 / (alpha_x psi) aimed at by h13_goal psi; above 1 the robot closes on the target axis (eq. 10)
+      h13_taper: false  # fade eq. 10 out over the last horizon_min_s before T2
+      pre_phase: true  # run the pre-phase of section 3.3 / eq. 12 when it is needed
+      psi_min_deg: 0.5  # deg: a line-of-sight angle psi below this counts as zero (no pre-phase for h13_goal psi)
+      psi_filter: 0.5  # smoothing of psi and its rate (1: none)
+      blend_s: 8.0  # s: fade-out of the continuity offset after a switch (section 5)
+      horizon_min_s: 20.0  # s: least time left to the homography law when it starts late
+      e_singular_px: 10.0  # px: |e_cx| under which L_F counts as singular: homography law (Prop. 6.1)
+      output_filter: 1.0  # alpha-beta tracking gain of the measured outputs (1: none)
+      homography_law: pose  # pose: posture law on the pose from H (eq. 9); paper: Table 1 with eq. 10-12
+      pose_gamma: 0.15  # 1/s: posture law, v = gamma e cos(a) (Aicardi et al. 1995)
+      pose_k: 0.6  # 1/s: posture law, w = k a + gamma cos(a) sin(a) / a (a + h theta)
+      pose_h: 1.5  # posture law, weight of the heading theta in w
+      pose_e0_m: 0.07  # m: the goal's bearing fades out within about this distance
+      pose_fade: quartic  # quartic: the bearing fades as (e / e0)^4; hold: none within pose_e0_m, all beyond 2 pose_e0_m
+      pose_blend_s: 2.0  # s: fade-out of the continuity offset of the posture law
+      pose_filter_xz: 0.1  # pose observer: correction gain of x, z by H (prediction: the command)
       pose_filter_phi: 0.3  # pose observer: correction gain of phi
-      pose_phi_epipoles_m: 0.3  # heading from the epipoles beyond this distance (0: never)
-      pose_phi_h13: true    # heading from h13 near the goal (within about pose_e0_m)
-      focal_online: true    # pose law: estimate the focal length from H (a bad calibration)
-      focal_prior: 0.05     # weight of the configured focal length (one frame at 28 deg)
-      focal_band: 0.15      # use the estimate only once it is over 15 % off (noise reads 3-7 %)
-      scale_online: false   # estimate d_pi / n_z from the commanded motion (d_over_nz: its prior)
-      pre_phase: true
-      blend_s: 8.0          # s, fade-out of the continuity offset after a switch
-      horizon_min_s: 20.0   # s, least time left to the homography when it starts late
-      e_singular_px: 10.0   # px, |e_cx| under which L_F counts as singular (-> homography)
-      converge_pose_m: 0.02  # m, pose law: converged within this distance (observed pose)
-      converge_phi_deg: 0.5  # deg, and heading, for 5 converge_hold_s (or half both for 1)
-      converge_h13_px: 2.0   # px (~0.2 deg at alpha_x = 554), paper law
-      converge_h33: 0.002
-      converge_hold_s: 2.0
-      give_up_s: 5.0         # s, end the run (robot stopped) after this long without a valid model
+      pose_phi_epipoles_m: 0.3  # m: the observer takes the heading from the epipoles beyond this distance (0: never)
+      pose_phi_h13: true  # the observer takes the heading from h13 near the goal (within about pose_e0_m)
+      focal_online: true  # posture law: estimate the focal length from H (a bad calibration)
+      focal_prior: 0.05  # weight of the configured focal length in that estimate
+      focal_band: 0.15  # use the estimate once it is more than this fraction off the configured one (noise reads 3-7 %)
+      scale_online: false  # estimate d_pi / n_z from the commanded motion (core/scale.py); d_over_nz is its prior
+      converge_pose_m: 0.02  # m: verdict, posture law: inside this distance (observed pose) for 5 converge_hold_s, or half of it for one
+      converge_phi_deg: 0.5  # deg: verdict, posture law: and inside this heading (the same two tiers)
+      converge_h13_px: 2.0  # px: verdict, homography_law 'paper': |h13| inside this
+      converge_h33: 0.002  # verdict, homography_law 'paper': |h33 - 1| inside this
+      converge_hold_s: 2.0  # s: how long the verdict waits inside the inner tier
+      give_up_s: 5.0  # s: no valid model for this long: the run ends (no_model or target_lost) and the robot stops
     policy:
-      name: inliers         # inliers | parallax | epipole_jump | schedule | epipolar | homography
-      inlier_margin: 0.25
-      parallax_px: 3.0
-      epipole_jump_px: 40.0
-      min_dwell_s: 1.0
-      final_fraction: 0.9   # homography from final_fraction * T2 on (Prop. 6.3)
+      name: inliers  # how the model is selected: inlier support, parallax, epipole jumps, a fixed schedule, or one law alone
+      inlier_margin: 0.25  # inliers: epipolar from (1 + margin) x H support on, homography again below (1 + margin / 2) x
+      parallax_px: 3.0  # px: parallax: epipolar while the off-plane parallax is at least this
+      epipole_jump_px: 40.0  # px: epipole_jump: latch the homography once the epipoles jump more than this
+      schedule_s: []  # s: schedule: the switch times (Fig. 8), increasing
+      schedule_start: 1  # schedule: the first model (1 epipolar, 0 homography)
+      min_dwell_s: 1.0  # s: least time between two switches of the policy
+      final_homography_s: -1.0  # s: latch the homography law from this time (< 0: final_fraction T2)
+      final_fraction: 0.9  # latch the homography law from this fraction of T2 (Prop. 6.3)
+      force_degeneracies: true  # switch away from a degenerate model (e_cx near 0, the end of the motion) whatever the policy says
     estimator:
-      f_method: planar      # planar | magsac | ransac | lmeds | usac_default | usac_accurate
-      f_threshold_px: 1.5
-      h_method: planar
-      h_threshold_px: 2.5
-      min_matches: 12
-      min_inliers: 10
-      planar_ratio: 0.95
-      h_prior_keep: 0.7     # keep last frame's plane while it has 70 % of the best support
-      seed: 0
+      f_method: planar  # planar: the planar-motion F by 3-point RANSAC; the others: OpenCV's general F
+      f_threshold_px: 1.5  # px: RANSAC inlier threshold of F (distance to the epipolar line)
+      h_method: planar  # planar: the 4-unknown H of a vertical plane by 2-point RANSAC (eq. 9); the others: OpenCV's general H
+      h_threshold_px: 2.5  # px: RANSAC inlier threshold of H (transfer error)
+      confidence: 0.999  # RANSAC confidence: the iterations stop once it is reached
+      max_iters: 1000  # RANSAC iterations at most
+      min_matches: 12  # fewer matches than this: no model this frame
+      min_inliers: 10  # a model with fewer inliers is invalid
+      planar_ratio: 0.95  # F is degenerate when H explains this fraction of its inliers (planar scene or short baseline)
+      h_prior_keep: 0.7  # keep the last frame's plane while it has this fraction of the best plane's support
+      seed: 0  # RANSAC seed: a seed and a config give the same run
     matcher:
-      detector: sift        # scale-robust: ORB (3 levels) matches 6-11 F inliers at 7-20 m
-      n_features: 1000
-      ratio: 0.8            # Lowe's ratio test
-      cross_check: true
-      max_matches: 0        # 0: keep all
-      grid_rows: 1
-      grid_cols: 1
-      min_target_features: 8
-      orb_n_levels: 3       # measured (bench): 3 pyramid levels halve the epipole error here
+      detector: sift  # feature detector (those of the installed OpenCV); SIFT holds matches across the scale change of far starts
+      n_features: 1000  # strongest keypoints kept per image
+      ratio: 0.8  # Lowe's ratio test: keep a match when d1 / d2 < ratio
+      cross_check: true  # also require the target keypoint's best match to be the current one
+      max_matches: 0  # keep the best this many (lowest ratio); 0 keeps all
+      grid_rows: 1  # spread keypoints over a grid of this many rows (1 x 1: off)
+      grid_cols: 1  # and this many columns
+      min_target_features: 8  # fewer target keypoints than this is an error
+      mono: luma  # colour to grey: luma (ITU-R 601), green or mean
+      orb_scale_factor: 1.2  # ORB pyramid scale step
+      orb_n_levels: 3  # ORB pyramid levels (3: better near epipoles, the bench)
+      orb_fast_threshold: 20  # ORB's FAST threshold
+      sift_contrast_threshold: 0.04  # SIFT's contrast threshold
 
 # Per-node settings (the nodes of twoview_servo_ros.nodes). A node section beats a plain
 # `-p name:=value` on the command line (that is a /** value); override these with

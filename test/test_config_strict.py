@@ -10,6 +10,7 @@ import pytest
 
 from twoview_servo_ros import cli
 from twoview_servo_ros.core import params
+from twoview_servo_ros.core import schema as core_schema
 from twoview_servo_ros.core.ranges import RANGES, range_errors
 
 DOMAIN_ID = 191
@@ -158,6 +159,8 @@ def test_the_schema_agrees_with_what_the_nodes_declare(ros_context):
                 got = (rng[0].from_value, rng[0].to_value) if rng else None
                 assert got == (tuple(float(v) if kinds[p.type_] == 'double' else v
                                      for v in want) if want else None), (name, n, got, want)
+                if n in core_schema.DOCS:  # what `ros2 param describe` says: the schema's
+                    assert d.description == core_schema.describe(n, schema[n]), (name, n)
         finally:
             node.destroy_node()
 

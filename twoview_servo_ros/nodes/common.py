@@ -27,7 +27,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rclpy.signals import SignalHandlerOptions
 
-from ..core import params
+from ..core import params, schema
 from ..core.outcome import EXIT_BAD_INPUT
 
 SPIN_PERIOD_S = 0.1
@@ -205,13 +205,8 @@ class SectionParams:
         self.on_change = on_change
         self.flat: dict[str, Any] = {}
         for name, default in params.all_defaults(self.sections).items():
-            section, field = name.split('.', 1)
-            cls = params.SECTIONS[section].__name__
-            rng = params.RANGES.get(name)
-            extra = f', range [{rng[0]:g}, {rng[1]:g}]' if rng else ''
-            self.flat[name] = declare_with_descriptor(
-                node, name, default,
-                f'{cls}.{field} (core config, see the params YAML; default {default!r}{extra})')
+            self.flat[name] = declare_with_descriptor(node, name, default,
+                                                      schema.describe(name, default))
         reason = params.validate_flat(self.flat)
         if reason:
             node.get_logger().error(f'invalid parameters, not starting: {reason}')
