@@ -168,12 +168,15 @@ def test_sigint_stops_a_sweep(tmp_path, engine, workers):
 def test_synth_sigint_writes_interrupted_json(tmp_path):
     """A command without a partial run of its own still writes end_reason interrupted."""
     out = tmp_path / 'synth.json'
+    # A run that keeps its model for 250 s of servo time (10-20 s of wall time here). A
+    # start facing away from the scene has no model, and a model-less loop runs its 3000 s
+    # in about 2 s: it ended (exit 3) before the SIGINT came.
     proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.cli', 'synth',
-                             '--start', '0', '-3', '180', '--duration', '1e5',
-                             '--give-up-s', '3000', '--json', str(out)],
+                             '--start', '-8', '-20', '-10', '--noise-px', '1',
+                             '--duration', '1e5', '--give-up-s', '3000', '--json', str(out)],
                             env=env_for(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
-    time.sleep(5.0)
+    time.sleep(4.0)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 130, stderr
