@@ -1,18 +1,15 @@
 """ament_python package: switching epipolar/homography visual servoing for ROS 2 Jazzy."""
+import os
+import runpy
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = 'twoview_servo_ros'
 
-NODES = {
-    'p3dx_sim': 'twoview_servo_ros.nodes.sim_node:main',
-    'feature_matcher': 'twoview_servo_ros.nodes.matcher_node:main',
-    'model_estimator': 'twoview_servo_ros.nodes.estimator_node:main',
-    'switching_controller': 'twoview_servo_ros.nodes.controller_node:main',
-    'bag_record': 'twoview_servo_ros.nodes.bag_record_node:main',
-    'bag_play': 'twoview_servo_ros.nodes.bag_play_node:main',
-}
+# one executable per node, from the package's process graph (stdlib only at import)
+NODE_SCRIPTS = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                           package_name, 'graph.py'))['entry_points']()
 
 setup(
     name=package_name,
@@ -61,7 +58,6 @@ setup(
     description='Switching epipolar/homography visual control of a nonholonomic robot.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [f'{name} = {target}' for name, target in NODES.items()]
-        + ['twoview-servo = twoview_servo_ros.cli:main'],
+        'console_scripts': NODE_SCRIPTS + ['twoview-servo = twoview_servo_ros.cli:main'],
     },
 )

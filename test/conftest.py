@@ -16,7 +16,6 @@ of different modules never meet; collection fails otherwise.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from twoview_servo_ros import one_blas_thread
@@ -122,10 +121,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 @pytest.fixture
 def child_env():
     """``child_env(domain_id)``: the environment of a node process for this tree."""
+    from twoview_servo_ros import graph
+
     def make(domain_id: int) -> dict[str, str]:
-        path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get('PYTHONPATH')]))
-        return dict(os.environ, ROS_DOMAIN_ID=str(domain_id), PYTHONPATH=path,
-                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        return graph.child_env(domain_id, one_host=False, localhost=True)
     return make
 
 

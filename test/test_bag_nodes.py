@@ -9,10 +9,8 @@ error paths (missing bag, existing output).
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -28,6 +26,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_msgs.msg import Float64MultiArray, Header, String  # noqa: E402
 
+from twoview_servo_ros import graph  # noqa: E402
 from twoview_servo_ros.bag import BagReader, BagWriter, qos_profile_yaml, typestore  # noqa: E402
 from twoview_servo_ros.bag import messages as M  # noqa: E402
 from twoview_servo_ros.nodes import conversions as conv  # noqa: E402
@@ -42,14 +41,11 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 
 def child_env() -> dict:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
-    return env
+    return graph.child_env(DOMAIN_ID, one_host=False, localhost=True)
 
 
 def node_proc(module: str, *params: str) -> subprocess.Popen:
-    cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{module}', '--ros-args']
+    cmd = graph.command(module)
     for p in params:
         cmd += ['-p', p]
     return subprocess.Popen(cmd, env=child_env(), stdout=subprocess.PIPE,

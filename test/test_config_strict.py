@@ -3,12 +3,12 @@ file is an overlay on the package defaults; the schema in core.params agrees wit
 nodes declare."""
 import dataclasses
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from twoview_servo_ros import cli
+from twoview_servo_ros import graph
 from twoview_servo_ros.core import params
 from twoview_servo_ros.core import schema as core_schema
 from twoview_servo_ros.core.ranges import RANGES, range_errors
@@ -115,9 +115,7 @@ def test_every_numeric_field_has_a_range_and_the_dataclasses_enforce_it():
 def test_a_node_refuses_to_start_and_its_log_names_the_parameter(case, tmp_path, child_env):
     text, bad, nearest = BAD[case]
     path = write(tmp_path, text)
-    r = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.nodes.controller_node',
-                        '--ros-args', '--params-file', str(params.default_params_path()),
-                        '--params-file', str(path)],
+    r = subprocess.run(graph.command('controller_node', [params.default_params_path(), path]),
                        env=child_env(DOMAIN_ID), capture_output=True, text=True, timeout=60)
     log = r.stdout + r.stderr
     assert r.returncode == 2, log

@@ -2,10 +2,8 @@
 ROS graph (and answers its service), and exits 0 on SIGINT; a driving controller's last
 cmd_vel on SIGINT is a zero."""
 import math
-import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,6 +14,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from twoview_servo_ros import graph  # noqa: E402
 from twoview_servo_ros.layouts import parse_trigger_message  # noqa: E402
 from twoview_servo_ros.tools.sim_run import trigger_reply  # noqa: E402
 
@@ -23,22 +22,16 @@ DOMAIN_ID = 102
 SIGINT_DOMAIN_ID = 161  # the driving-controller SIGINT test, its own graph
 ROOT = Path(__file__).resolve().parents[1]
 PARAMS = ROOT / 'config' / 'twoview_servo.yaml'
-# module -> (node name, a service it offers or None)
-NODES = {
-    'sim_node': ('p3dx_sim', 'reset_to_start'),
-    'matcher_node': ('feature_matcher', 'capture_target'),
-    'estimator_node': ('model_estimator', None),
-    'controller_node': ('switching_controller', 'start'),
-}
+# module -> (node name, a service it offers or None); the names are the process graph's
+SERVICES = {'sim_node': 'reset_to_start', 'matcher_node': 'capture_target',
+            'estimator_node': None, 'controller_node': 'start'}
+NODES = {mod: (graph.NODE_OF_MODULE[mod], svc) for mod, svc in SERVICES.items()}
 # the times each service's JSON answer carries (layouts.trigger_message)
 REPLY_TIMES = {'reset_to_start': ('sim_time_s',), 'capture_target': ('image_stamp_s',)}
 
 
 def child_env(domain_id: int = DOMAIN_ID) -> dict:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1')
-    env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
-    return env
+    return graph.child_env(domain_id, one_host=False, localhost=True)
 
 
 @pytest.fixture(scope='module')
@@ -46,8 +39,7 @@ def procs():
     ps = {}
     for mod in NODES:
         ps[mod] = subprocess.Popen(
-            [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args',
-             '--params-file', str(PARAMS)],
+            graph.command(mod, [PARAMS]),
             env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     yield ps
     for p in ps.values():
@@ -156,8 +148,7 @@ def test_sigint_while_driving_ends_with_zero_velocity():
     from twoview_servo_ros.nodes import conversions as conv
     alpha_x = float(load_params_file(str(PARAMS), 'switching_controller')['camera.alpha_x'])
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'twoview_servo_ros.nodes.controller_node', '--ros-args',
-         '--params-file', str(PARAMS)],
+        graph.command('controller_node', [PARAMS]),
         env=child_env(SIGINT_DOMAIN_ID), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     ctx = Context()

@@ -6,12 +6,13 @@ probe reads its subscriptions with ``get_subscriber_names_and_types_by_node``.
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import rclpy  # noqa: E402 - an install requirement of the test extra, never skipped
 from rclpy.context import Context  # noqa: E402
+
+from twoview_servo_ros import graph  # noqa: E402
 
 DOMAIN_ID = 103
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,9 +26,7 @@ def test_controller_subscribes_to_no_ground_truth():
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
-    proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.nodes.controller_node',
-                             '--ros-args', '--params-file', str(PARAMS),
-                             '-p', 'use_sim_time:=true'],
+    proc = subprocess.Popen(graph.command('controller_node', [PARAMS], {'use_sim_time': 'true'}),
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     ctx = Context()

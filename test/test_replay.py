@@ -315,7 +315,9 @@ def test_start_recorder_command(tmp_path: Path, monkeypatch) -> None:
     R.start_recorder(tmp_path / 'rec', env={'ROS_DOMAIN_ID': '7'}, use_sim_time=True)
     cmd = seen['cmd']
     assert cmd[:3] == [sys.executable, '-m', 'twoview_servo_ros.nodes.bag_record_node']
-    assert f'output:={(tmp_path / "rec").resolve()}' in cmd
-    topics = yaml.safe_load(next(c for c in cmd if c.startswith('topics:=')).split(':=', 1)[1])
+    assert f'bag_record:output:={(tmp_path / "rec").resolve()}' in cmd
+    topics = yaml.safe_load(next(c for c in cmd if c.startswith('bag_record:topics:='))
+                            .split(':=', 1)[1])
     assert 'camera/image_raw:sensor_msgs/msg/Image' in topics and 'cmd_vel' in topics
-    assert 'use_sim_time:=true' in cmd and seen['kw']['env'] == {'ROS_DOMAIN_ID': '7'}
+    assert 'bag_record:use_sim_time:=true' in cmd
+    assert seen['kw']['env'] == {'ROS_DOMAIN_ID': '7'}

@@ -93,7 +93,7 @@ import cv2
 import numpy as np
 
 from .. import cli_types as T
-from .. import layouts, report, stopping
+from .. import graph, layouts, report, stopping
 from ..core import estimation, models
 from ..core.camera import PinholeCamera
 from ..core.estimation import EstimatorConfig, TwoViewEstimator
@@ -102,7 +102,6 @@ from ..core.frames import Pose2D
 from ..core.geometry_types import TwoViewGeometry
 from ..core.params import default_params_path, node_configs, overlay_files
 from ..core.switching import SwitchingController
-from ..dds import apply_one_host_profile
 
 # The targets printed next to the figures (the issue's acceptance figures).
 TARGETS = {
@@ -122,8 +121,7 @@ START = Pose2D(1.0, -3.0, 0.0)
 CAMERA_HZ = 10.0
 STAGES = ('image_conversion', 'detect_describe', 'match', 'F', 'H', 'estimate_other',
           'controller', 'message_encoding')
-NODE_MODULES = {'matcher_node': 'feature_matcher', 'estimator_node': 'model_estimator',
-                'controller_node': 'switching_controller'}
+NODE_MODULES = {m: graph.NODE_OF_MODULE[m] for m in graph.SERVO_CHAIN}  # the nodes timed
 DEFAULT_DOMAIN_ID = 183
 
 
@@ -950,14 +948,9 @@ def ros_env(args: argparse.Namespace) -> tuple[int, dict[str, str]]:
     """The domain id (``--domain-id``, else the environment, else the default) and the
     environment of the node processes (localhost discovery, this checkout first on the path,
     the one-host DDS profile, which this process takes too: it publishes the images)."""
-    apply_one_host_profile(os.environ)
     domain = args.domain_id if args.domain_id is not None else int(
         os.environ.get('ROS_DOMAIN_ID', DEFAULT_DOMAIN_ID))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    root = str(Path(__file__).resolve().parents[2])
-    env['PYTHONPATH'] = os.pathsep.join(filter(None, [root, env.get('PYTHONPATH', '')]))
-    return domain, env
+    return domain, graph.child_env(domain)
 
 
 def start_nodes(params_file: str, camera: PinholeCamera, cpus: set[int],
@@ -971,16 +964,9 @@ def start_nodes(params_file: str, camera: PinholeCamera, cpus: set[int],
     own = os.sched_getaffinity(0)
     os.sched_setaffinity(0, cpus)  # the children inherit it
     try:
-        for mod, values in sets.items():
-            node = NODE_MODULES[mod]
-            cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args',
-                   '--log-level', 'warn']
-            for path in overlay_files(params_file):  # the defaults, then the overlay
-                cmd += ['--params-file', str(path)]
-            for k, v in values.items():
-                cmd += ['-p', f'{node}:{k}:={v}']
-            procs[mod] = stopping.register(subprocess.Popen(
-                cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        for mod, values in sets.items():  # the defaults, then the overlay
+            cmd = graph.command(mod, overlay_files(params_file), values, log_level='warn')
+            procs[mod] = graph.spawn(cmd, env, stderr=subprocess.DEVNULL)
     finally:
         os.sched_setaffinity(0, own)
     return procs
@@ -1125,7 +1111,6 @@ def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamer
     ``compute``, when given, is timed right after each rate, the nodes alive and idle: the
     in-process time of the same pipeline under the machine's load of that moment
     (``compute_ms`` of each rate)."""
-    from .sim_run import stop_children
 
     domain, env = ros_env(args)
     stalls = stall_probe(cpus, 1.0 if args.quick else 3.0)
@@ -1147,7 +1132,7 @@ def ros_figures(args: argparse.Namespace, params_file: str, camera: PinholeCamer
                 f'dropped {rr["dropped_frames"]}/{rr["published"]}')
         out['peak_rss_mb'] = {NODE_MODULES[m]: peak_rss_mb(p.pid) for m, p in procs.items()}
     finally:
-        codes = stop_children(procs)
+        codes = graph.stop(procs)
         if rig is not None:
             rig.close()
     out['exit_codes'] = {NODE_MODULES[m]: c for m, c in codes.items()}
@@ -1270,7 +1255,6 @@ def run_load(args: argparse.Namespace) -> int:
     """The load benchmark: 0 when every target is met, 3 on a MISS."""
     import rclpy  # noqa: F401 - the ROS part is the whole point here
 
-    from .sim_run import stop_children
     log = Log(args.quiet)
     try:
         width, height = (int(v) for v in args.load_size.lower().split('x'))
@@ -1318,7 +1302,7 @@ def run_load(args: argparse.Namespace) -> int:
             if not ok:
                 died_at.setdefault(n, rr['duration_s'])  # during the drain at the latest
     finally:
-        codes = stop_children(procs)
+        codes = graph.stop(procs)
         if rig is not None:
             rig.close()
     memory = {n: memory_figures(samples[n], warmup, window) for n in samples}

@@ -58,7 +58,7 @@ from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence
 import numpy as np
 
 from .. import cli_types as T
-from .. import layouts
+from .. import graph, layouts
 from ..bag import BagError, BagReader, BagWriter, qos_profile_yaml
 from ..bag import messages as M
 from ..core.camera import PinholeCamera
@@ -564,11 +564,11 @@ def start_recorder(out_dir: str | os.PathLike[str], topics: Optional[Sequence[st
     ``out_dir`` must not exist; it appears complete when the recorder has stopped.
     """
     topics = list(RECORD_TOPICS if topics is None else topics)
-    cmd = [sys.executable, '-m', 'twoview_servo_ros.nodes.bag_record_node', '--ros-args',
-           '-p', f'output:={Path(out_dir).resolve()}', '-p', f'storage:={storage}',
-           '-p', 'topics:=[' + ', '.join(json.dumps(t) for t in topics) + ']']
+    sets = {'output': Path(out_dir).resolve(), 'storage': storage,
+            'topics': '[' + ', '.join(json.dumps(t) for t in topics) + ']'}
     if use_sim_time:
-        cmd += ['-p', 'use_sim_time:=true']
+        sets['use_sim_time'] = 'true'
+    cmd = graph.command('bag_record_node', (), sets)
     return subprocess.Popen(cmd, env=None if env is None else dict(env), stdout=stdout,
                             stderr=subprocess.STDOUT)
 

@@ -45,8 +45,6 @@ import argparse
 import json
 import logging
 import math
-import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -57,14 +55,13 @@ from typing import Any, Optional
 import numpy as np
 
 from .. import cli_types as T
-from .. import report, stopping
+from .. import graph, report, stopping
 from ..core import params as core_params
 from ..core.frames import Pose2D
 from ..core.giveup import DEFAULT_GIVE_UP_S, GiveUp
 from ..core.metrics import summarise
 from ..core.outcome import exit_code
 from ..core.params import default_params_path
-from ..dds import apply_one_host_profile
 from ..layouts import parse_trigger_message
 
 log = logging.getLogger('twoview_servo_ros.sim')  # also when run as __main__
@@ -121,27 +118,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 # Child processes
 
 
-def _child_env() -> dict[str, str]:
-    """The node processes' environment. This process's own too gets the one-host DDS
-    profile first (its evaluator talks to the same nodes)."""
-    apply_one_host_profile(os.environ)
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[2])
-    env['PYTHONPATH'] = os.pathsep.join(filter(None, [root, env.get('PYTHONPATH', '')]))
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
-NODE_NAMES = {'sim_node': 'p3dx_sim', 'matcher_node': 'feature_matcher',
-              'estimator_node': 'model_estimator', 'controller_node': 'switching_controller'}
-
-
 def node_commands(args: argparse.Namespace, params_file: str) -> dict[str, list[str]]:
     """The command line of each node process.
 
-    Overrides are node-qualified (``-p node:name:=value``): rclpy lets a params file's
-    node section beat a plain ``-p`` (a ``/**`` value), whatever the order on the line.
+    Overrides are node-qualified (``graph.command``).
     """
     x, z, phi = args.start
     sets = {
@@ -156,16 +136,8 @@ def node_commands(args: argparse.Namespace, params_file: str) -> dict[str, list[
     }
     if getattr(args, 'give_up_s', None) is not None:
         sets['controller_node']['controller.give_up_s'] = float(args.give_up_s)
-    cmds = {}
-    for mod, values in sets.items():
-        node = NODE_NAMES[mod]
-        cmd = [sys.executable, '-m', f'twoview_servo_ros.nodes.{mod}', '--ros-args']
-        for path in core_params.overlay_files(params_file):  # the defaults, then the overlay
-            cmd += ['--params-file', str(path)]
-        for k, v in values.items():
-            cmd += ['-p', f'{node}:{k}:={v}']
-        cmds[mod] = cmd
-    return cmds
+    files = core_params.overlay_files(params_file)  # the defaults, then the overlay
+    return {mod: graph.command(mod, files, values) for mod, values in sets.items()}
 
 
 def policy_name(controller: str, params_file: str) -> str:
@@ -183,36 +155,7 @@ def _controller_params(params_file: str) -> dict:
                                         core_params.overlay_files(params_file))
 
 
-def stop_children(procs: dict[str, subprocess.Popen], grace_s: float = 5.0,
-                  settle_s: float = 0.0) -> dict[str, int]:
-    """SIGINT every child, wait up to ``grace_s``, then SIGKILL the rest; their exit codes.
-
-    ``settle_s``: first let the children exit on their own for up to that long (after a
-    terminal's Ctrl-C they got the SIGINT already; a second one could land in the
-    interpreter's teardown and kill the process by the signal).
-    """
-    settle_end = time.monotonic() + settle_s
-    for p in procs.values():
-        try:
-            p.wait(timeout=max(settle_end - time.monotonic(), 0.0) if settle_s > 0 else 0.0)
-        except subprocess.TimeoutExpired:
-            pass
-    for p in procs.values():
-        if p.poll() is None:
-            try:
-                p.send_signal(signal.SIGINT)
-            except ProcessLookupError:
-                pass
-    deadline = time.monotonic() + grace_s
-    codes = {}
-    for name, p in procs.items():
-        try:
-            codes[name] = p.wait(timeout=max(deadline - time.monotonic(), 0.1))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            codes[name] = p.wait()
-        stopping.unregister(p)
-    return codes
+stop_children = graph.stop  # the name the tools and tests know
 
 
 # ----------------------------------------------------------------------------------------------
@@ -492,8 +435,7 @@ class MatcherFault:
         elif self.state == 'down' and now >= self.record['killed_sim_s'] + self.down_s:
             f = open(self.log_dir / 'matcher_node.restart.log', 'w')
             self.files.append(f)
-            procs['matcher_node'] = stopping.register(subprocess.Popen(
-                self.cmd, stdout=f, stderr=subprocess.STDOUT, env=self.env))
+            procs['matcher_node'] = graph.spawn(self.cmd, self.env, stdout=f)
             ev.target_pub.publish(self.target_msg)  # latched: the new matcher gets it
             self.state = 'restarted'
             self.record.update(restarted_sim_s=now, restarted_servo_s=now - self.t0)
@@ -599,7 +541,7 @@ def _run(args: argparse.Namespace) -> int:
     alive: dict[str, bool] = {}
     wall0 = time.monotonic()
     try:
-        env = _child_env()
+        env = graph.child_env()
         if args.record:
             from . import replay
             f = open(log_dir / 'bag_record.log', 'w')
@@ -610,8 +552,7 @@ def _run(args: argparse.Namespace) -> int:
         for name, cmd in cmds.items():
             f = open(log_dir / f'{name}.log', 'w')
             files.append(f)
-            procs[name] = stopping.register(subprocess.Popen(
-                cmd, stdout=f, stderr=subprocess.STDOUT, env=env))
+            procs[name] = graph.spawn(cmd, env, stdout=f)
         ev = Evaluator(keep_images=args.fault_kill_matcher is not None)
         t_reset, t_target_image = teach_and_place(ev, args.setup_timeout)
         extra.update(t_reset_sim_s=t_reset, target_stamp_s=t_target_image)
@@ -702,7 +643,7 @@ def _run(args: argparse.Namespace) -> int:
     summary['end_reason'] = reason
     if error:
         summary['error'] = error
-    summary['nodes_alive_at_end'] = {NODE_NAMES[n]: a for n, a in alive.items()}
+    summary['nodes_alive_at_end'] = {graph.NODE_OF_MODULE[n]: a for n, a in alive.items()}
     if fault is not None:
         summary['fault'] = fault.summary(states)
     if args.plot and summary.get('rows') and reason == 'interrupted':
@@ -718,7 +659,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         log.info(f'end: {reason} before the servo ran')
     if args.json:  # after the children stopped: their exit codes
-        summary['exit_codes'] = {NODE_NAMES[n]: c for n, c in codes.items()}
+        summary['exit_codes'] = {graph.NODE_OF_MODULE[n]: c for n, c in codes.items()}
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         with open(args.json, 'w') as f:
             json.dump(summary, f, indent=1, allow_nan=True)
