@@ -7,6 +7,7 @@ near its singularity ``e_cx = 0`` (det L_F = 0), and the end of the motion is al
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
@@ -70,6 +71,118 @@ class ServoOutput:
     reason: str = ''
 
 
+def explains_more(f_inliers: float, h_inliers: float, margin: float) -> bool:
+    """F explains clearly more matches than H: ``f >= (1 + margin) h``, and some at all."""
+    return f_inliers > 0 and f_inliers >= (1 + margin) * h_inliers
+
+
+class SelectionRule:
+    """A selection policy (``PolicyConfig.name``): which law it prefers in a frame, before
+    the degeneracies and the models' validity have their say (``SwitchingController``).
+
+    Each policy answers for itself:
+
+    - ``switching``: False for one law alone (no switching, no degeneracy rules);
+    - ``dwell``: its preference is held for ``min_dwell_s`` (hysteresis between switches);
+    - ``latches_on_jumps``: the epipole jump is the policy's own criterion, so the
+      controller's generic latch on unstable epipoles stands aside;
+    - ``observe(t, m, g)`` every frame, ``choose(tau, g, m, ctl)`` the preferred law.
+    """
+
+    switching = True
+    dwell = True
+    latches_on_jumps = False
+
+    def __init__(self, policy: PolicyConfig) -> None:
+        self.p = policy
+
+    def observe(self, t: float, m: Measurement, g: TwoViewGeometry) -> None:
+        """Every frame, before ``choose``."""
+
+    def choose(self, tau: float, g: TwoViewGeometry, m: Measurement,
+               ctl: 'SwitchingController') -> int:
+        raise NotImplementedError
+
+
+class OneLaw(SelectionRule):
+    """``epipolar`` or ``homography``: that law alone."""
+
+    switching = False
+
+    def __init__(self, policy: PolicyConfig, law: int) -> None:
+        super().__init__(policy)
+        self.law = law
+
+    def choose(self, tau, g, m, ctl) -> int:
+        return self.law
+
+
+class ScheduleRule(SelectionRule):
+    """``schedule``: switch at the times ``schedule_s`` (Fig. 8), from ``schedule_start``."""
+
+    dwell = False  # the schedule's times are the switches
+
+    def choose(self, tau, g, m, ctl) -> int:
+        n = sum(1 for ts in self.p.schedule_s if tau >= ts)
+        return self.p.schedule_start if n % 2 == 0 else 1 - self.p.schedule_start
+
+
+class InlierRule(SelectionRule):
+    """``inliers``: the epipolar law while F explains clearly more of the matches than H.
+
+    The counts of the valid models (0 for an invalid one) are low-passed with time constant
+    ``SUPPORT_SMOOTH_S``. The epipolar law is entered at ``(1 + inlier_margin)`` times H's
+    support and left below ``(1 + inlier_margin / 2)`` times: a hysteresis band, so that
+    counts hovering at one threshold do not chatter.
+    """
+
+    def __init__(self, policy: PolicyConfig) -> None:
+        super().__init__(policy)
+        self.support: Optional[tuple[float, float, float]] = None  # (F, H, t), smoothed
+
+    def observe(self, t, m, g) -> None:
+        f = float(g.f_inliers) if m.f_valid else 0.0
+        h = float(g.h_inliers) if m.h_valid else 0.0
+        prev = self.support
+        if prev is None or not 0.0 < t - prev[2] <= 1.0:
+            self.support = (f, h, t)
+            return
+        a = min((t - prev[2]) / SUPPORT_SMOOTH_S, 1.0)
+        self.support = (prev[0] + a * (f - prev[0]), prev[1] + a * (h - prev[1]), t)
+
+    def choose(self, tau, g, m, ctl) -> int:
+        f, h, _ = self.support if self.support is not None else (0.0, 0.0, 0.0)
+        margin = self.p.inlier_margin * (0.5 if ctl.delta == EPIPOLAR else 1.0)
+        return EPIPOLAR if explains_more(f, h, margin) else HOMOGRAPHY
+
+
+class ParallaxRule(SelectionRule):
+    """``parallax``: the epipolar law while the off-plane parallax is at least
+    ``parallax_px``."""
+
+    def choose(self, tau, g, m, ctl) -> int:
+        return EPIPOLAR if g.parallax_px >= self.p.parallax_px else HOMOGRAPHY
+
+
+class EpipoleJumpRule(SelectionRule):
+    """``epipole_jump`` (the paper's real experiment): the epipolar law until the epipoles
+    jump by more than ``epipole_jump_px``, then the homography law for good."""
+
+    latches_on_jumps = True
+
+    def choose(self, tau, g, m, ctl) -> int:
+        if math.isfinite(g.epipole_jump_px) and g.epipole_jump_px > self.p.epipole_jump_px:
+            ctl.latched_homography = True  # shared with the end-of-motion latch
+        return HOMOGRAPHY if ctl.latched_homography else EPIPOLAR
+
+
+#: ``PolicyConfig.name`` -> the rule's factory
+RULES = {'inliers': InlierRule, 'parallax': ParallaxRule, 'epipole_jump': EpipoleJumpRule,
+         'schedule': ScheduleRule, 'epipolar': functools.partial(OneLaw, law=EPIPOLAR),
+         'homography': functools.partial(OneLaw, law=HOMOGRAPHY)}
+assert set(RULES) == set(POLICIES)
+
+
 class SwitchingController:
     """The two controllers of Table 1 combined by delta, continuous at every switch.
 
@@ -108,7 +221,7 @@ class SwitchingController:
         # since when the verdict's measure has been inside each of VERDICT_TIERS
         self._inside_since: list[Optional[float]] = [None] * len(VERDICT_TIERS)
         self.switch_times: list[float] = []
-        self._support: Optional[tuple[float, float, float]] = None  # (F, H, t), smoothed
+        self._rule = RULES[self.policy.name](self.policy)  # the policy's rule, with its state
 
     # ----------------------------------------------------------------- measurement of psi
     def _psi(self, m: Measurement, delta: int) -> tuple[float, str]:
@@ -128,51 +241,13 @@ class SwitchingController:
     # ----------------------------------------------------------------- selection policy
     def _f_explains_more(self, g: TwoViewGeometry) -> bool:
         """F explains clearly more matches than H (``inlier_margin``): depth off the plane."""
-        return g.f_inliers >= (1 + self.policy.inlier_margin) * g.h_inliers
-
-    def _update_support(self, t: float, m: Measurement, g: TwoViewGeometry) -> None:
-        """Inlier counts of the valid models (0 for an invalid one), low-passed with time
-        constant ``SUPPORT_SMOOTH_S``; the 'inliers' policy compares these."""
-        f = float(g.f_inliers) if m.f_valid else 0.0
-        h = float(g.h_inliers) if m.h_valid else 0.0
-        prev = self._support
-        if prev is None or not 0.0 < t - prev[2] <= 1.0:
-            self._support = (f, h, t)
-            return
-        a = min((t - prev[2]) / SUPPORT_SMOOTH_S, 1.0)
-        self._support = (prev[0] + a * (f - prev[0]), prev[1] + a * (h - prev[1]), t)
-
-    def _support_prefers_epipolar(self) -> bool:
-        """F explains clearly more of the (smoothed) matches than H: enter the epipolar law
-        at ``(1 + inlier_margin)`` times H's support, leave it below ``(1 + inlier_margin / 2)``
-        times (a hysteresis band, so that counts hovering at one threshold do not chatter)."""
-        f, h, _ = self._support if self._support is not None else (0.0, 0.0, 0.0)
-        margin = self.policy.inlier_margin * (0.5 if self.delta == EPIPOLAR else 1.0)
-        return f > 0 and f >= (1 + margin) * h
-
-    def _policy_choice(self, tau: float, g: TwoViewGeometry, m: Measurement) -> int:
-        p = self.policy
-        if p.name == 'epipolar':
-            return EPIPOLAR
-        if p.name == 'homography':
-            return HOMOGRAPHY
-        if p.name == 'schedule':
-            n = sum(1 for ts in p.schedule_s if tau >= ts)
-            return p.schedule_start if n % 2 == 0 else 1 - p.schedule_start
-        if p.name == 'inliers':
-            return EPIPOLAR if self._support_prefers_epipolar() else HOMOGRAPHY
-        if p.name == 'parallax':
-            return EPIPOLAR if g.parallax_px >= p.parallax_px else HOMOGRAPHY
-        # epipole_jump (the paper's real experiment): epipolar until the epipoles jump
-        if math.isfinite(g.epipole_jump_px) and g.epipole_jump_px > p.epipole_jump_px:
-            self.latched_homography = True
-        return HOMOGRAPHY if self.latched_homography else EPIPOLAR
+        return explains_more(g.f_inliers, g.h_inliers, self.policy.inlier_margin)
 
     def _select(self, tau: float, g: TwoViewGeometry, m: Measurement) -> tuple[int, str]:
-        p = self.policy
-        want = self._policy_choice(tau, g, m)
+        p, rule = self.policy, self._rule
+        want = rule.choose(tau, g, m, self)
         why = f'policy {p.name}'
-        if p.name in ('epipolar', 'homography'):  # one law alone: no switching at all
+        if not rule.switching:  # one law alone
             ok = m.f_valid if want == EPIPOLAR else m.h_valid
             return (want, why) if ok else (NO_MODEL, f'{p.name} model invalid')
         if p.force_degeneracies:
@@ -187,14 +262,16 @@ class SwitchingController:
             self._in_singular = m.f_valid and abs(m.e_cx) < lim
             if want == EPIPOLAR and self._in_singular and m.h_valid:
                 return HOMOGRAPHY, f'L_F near singular (|e_cx| < {lim:g} px)'
+        preferred = True  # the law is the policy's own preference, not a fallback
         if want == EPIPOLAR and not m.f_valid:
             want, why = (HOMOGRAPHY, 'F invalid') if m.h_valid else (NO_MODEL, 'no valid model')
+            preferred = False
         elif want == HOMOGRAPHY and not m.h_valid:
             want, why = (EPIPOLAR, 'H invalid') if m.f_valid else (NO_MODEL, 'no valid model')
+            preferred = False
         # hysteresis only on the policy's own preference; degeneracies switch at once
-        if (why.startswith('policy') and self.delta in (EPIPOLAR, HOMOGRAPHY)
-                and want != self.delta and tau - self.last_switch < p.min_dwell_s
-                and p.name not in ('schedule',)):
+        if (preferred and rule.dwell and self.delta in (EPIPOLAR, HOMOGRAPHY)
+                and want != self.delta and tau - self.last_switch < p.min_dwell_s):
             cur_ok = m.f_valid if self.delta == EPIPOLAR else m.h_valid
             if cur_ok:
                 return self.delta, 'dwell'
@@ -203,7 +280,7 @@ class SwitchingController:
     # ----------------------------------------------------------------- the loop step
     def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
         m = self._filter(Measurement.from_geometry(t, g))
-        self._update_support(t, m, g)
+        self._rule.observe(t, m, g)
         self._update_rho(m)
         # the epipoles mean something where the scene has depth off the plane; in a planar
         # scene F is degenerate (observe() reads it only with H valid, so h_inliers > 0)
@@ -256,7 +333,7 @@ class SwitchingController:
         phase = self._phase(tau, active)
         if self.converged:
             v, w, phase = 0.0, 0.0, 'converged'
-        if (self.policy.force_degeneracies and self.policy.name != 'epipole_jump'
+        if (self.policy.force_degeneracies and not self._rule.latches_on_jumps
                 and delta == EPIPOLAR and math.isfinite(g.epipole_jump_px)
                 and g.epipole_jump_px > self.policy.epipole_jump_px and m.h_valid
                 and tau > self.cfg.T1):
