@@ -293,8 +293,8 @@ def test_fixed_schedule_switches_are_continuous():
                                   policy=schedule_policy([10.0, 20.0, 35.0, 50.0])))
     s = r.summary
     assert len(s['switch_times_s']) >= 4
-    peak_v = np.abs(r.series('v_raw')).max()
-    peak_w = np.abs(r.series('w_raw')).max()
+    peak_v = np.abs(r.series('v_cmd')).max()
+    peak_w = np.abs(r.series('w_cmd')).max()
     assert s['max_velocity_jump_at_switch']['v_mps'] <= 0.01 * peak_v
     assert s['max_velocity_jump_at_switch']['w_radps'] <= 0.01 * peak_w
     assert s['converged']

@@ -1,8 +1,8 @@
 """The epipolar and homography controllers of Table 1 and the switching controller (section 5).
 
 A controller maps measured outputs and time to (v, w); it knows the camera only through
-``alpha_x`` and never sees a pose. Saturation to the robot's limits is applied outside
-(:func:`core.p3dx.saturate`).
+``alpha_x`` and never sees a pose. The laws' outputs are unbounded: saturation to the robot's
+limits happens once, in :class:`core.switching.SwitchingController` (:func:`core.p3dx.saturate`).
 
 Velocity continuity at a switch (section 5): the inactive controller is kept aligned with the
 active one. Given the active command (v, w), the inactive controller's ``nu = L (v, w)`` is the

@@ -24,8 +24,9 @@ class RunResult:
 def velocity_jumps(rows: Sequence[dict], switch_times: Sequence[float]) -> tuple[float, float]:
     """Largest |dv|, |dw| between the step before and the step of each switch."""
     t = np.array([r['t'] for r in rows])
-    v = np.array([r['v_raw'] if 'v_raw' in r else r['v'] for r in rows])
-    w = np.array([r['w_raw'] if 'w_raw' in r else r['w'] for r in rows])
+    # the controller's command where the run logs it apart from the robot's velocity
+    v = np.array([r['v_cmd'] if 'v_cmd' in r else r['v'] for r in rows])
+    w = np.array([r['w_cmd'] if 'w_cmd' in r else r['w'] for r in rows])
     jv = jw = 0.0
     for ts in switch_times:
         k = int(np.searchsorted(t, ts - 1e-9))

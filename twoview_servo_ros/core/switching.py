@@ -58,7 +58,8 @@ class PolicyConfig:
 
 @dataclass
 class ServoOutput:
-    """One control step: the command before saturation and the state for servo/state."""
+    """One control step: the command (saturated to the limits, when the controller has
+    them) and the state for servo/state."""
 
     v: float
     w: float

@@ -87,10 +87,13 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
         cur_px, cur_vis = true_cam.project(pts, pose, noise_px=cfg.noise_px, rng=rng)
         both = tgt_vis & cur_vis
         g = estimator(cur_px[both], tgt_px[both], stamp=t)
-        out = ctrl.step(t, g)
+        out = ctrl.step(t, g)  # the command, saturated once, by the controller
+        # the robot follows it within its own acceleration limits, as the simulated P3-DX
+        # does (sim/world.py): a command the controller drops to zero (no model, converged)
+        # is a ramp for the wheels, not a step
         v, w = saturate(out.v, out.w, v, w, cfg.dt, cfg.limits)
         rows.append({'t': t, 'x': pose.x, 'z': pose.z, 'phi': pose.phi, 'v': v, 'w': w,
-                     'v_raw': out.v, 'w_raw': out.w, 'delta': out.delta, 'phase': out.phase,
+                     'v_cmd': out.v, 'w_cmd': out.w, 'delta': out.delta, 'phase': out.phase,
                      'n_matches': g.n_matches, 'f_inliers': g.f_inliers,
                      'h_inliers': g.h_inliers, **out.measured, **out.desired})
         if out.converged and cfg.stop_on_converged:
