@@ -15,7 +15,6 @@ ranges and the nodes' descriptors agree with this table.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -160,13 +159,7 @@ DOCS: dict[str, Doc] = {
 
 
 def _fmt_num(v: float) -> str:
-    if isinstance(v, bool):
-        return 'true' if v else 'false'
-    if isinstance(v, int):
-        return str(v)
-    if math.isinf(v):
-        return '.inf' if v > 0 else '-.inf'
-    return f'{v:g}'
+    return str(v) if isinstance(v, int) else f'{v:g}'
 
 
 def range_text(name: str) -> str:

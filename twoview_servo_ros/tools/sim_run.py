@@ -155,9 +155,6 @@ def _controller_params(params_file: str) -> dict:
                                         core_params.overlay_files(params_file))
 
 
-stop_children = graph.stop  # the name the tools and tests know
-
-
 # ----------------------------------------------------------------------------------------------
 # The evaluator
 
@@ -627,7 +624,7 @@ def _run(args: argparse.Namespace) -> int:
                                all_commands=reason == 'interrupted')
             ev.close()
         t_stop = time.monotonic()
-        codes = stop_children(procs, settle_s=1.0 if reason == 'interrupted' else 0.0)
+        codes = graph.stop(procs, settle_s=1.0 if reason == 'interrupted' else 0.0)
         log.debug(f'nodes stopped in {time.monotonic() - t_stop:.2f} s')
         if rec is not None:  # after the nodes, so the controller's final zero is recorded
             from . import replay
