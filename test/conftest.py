@@ -37,6 +37,7 @@ FILE_MARKS = {
     'test_colcon.py': ('ros', 'slow'),
     'test_executables.py': ('ros',),
     'test_fuzz_handlers.py': ('ros',),
+    'test_interrupt.py': ('slow',),
     'test_no_ground_truth.py': ('ros',),
     'test_nodes_inprocess.py': ('ros',),
     'test_param_dump.py': ('ros', 'sim'),
@@ -51,6 +52,18 @@ TEST_MARKS = {
     ('test_config_strict.py', 'test_the_schema_agrees'): ('ros', 'sim'),
     ('test_replay.py', ''): ('slow',),
     ('test_engines.py', 'test_a_rendered_run'): ('sim', 'slow'),
+    ('test_engines.py', 'test_the_rendered_sweep_setup'): ('sim',),
+    ('test_interrupt.py', 'test_signal_stops_a_sim_run'): ('ros', 'sim'),
+    ('test_interrupt.py', 'test_facing_away'): ('ros', 'sim'),
+    ('test_compressed.py', 'test_matcher_compressed'): ('ros',),
+    ('test_compressed.py', 'test_compressed_bag_replays'): ('sim', 'slow'),
+    ('test_debug_pose.py', 'test_debug_image_only'): ('ros',),
+    ('test_debug_pose.py', 'test_pose_topic'): ('ros',),
+    ('test_image_profiles.py', 'test_rendered_frames'): ('sim',),
+    ('test_sweep_sim.py', 'test_a_start_facing_away'): ('sim',),
+    ('test_sweep_sim.py', 'test_run_rendered_feeds'): ('sim',),
+    ('test_sweep_sim.py', 'test_success_map'): ('slow',),
+    ('test_core_scale.py', 'test_verdict_does_not_fire'): ('slow',),
 }
 
 # fast files' tests that take many seconds each: closed loops of the synthetic scene (one is
