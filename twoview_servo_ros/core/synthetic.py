@@ -14,12 +14,12 @@ import numpy as np
 
 from .camera import PinholeCamera
 from .controllers import ControllerConfig
-from .estimation import EstimatorConfig, TwoViewEstimator
+from .estimation import EstimatorConfig
 from .frames import Pose2D, unicycle_step
 from .metrics import RunResult, summarise
-from .giveup import GiveUp
 from .p3dx import VelocityLimits, saturate
-from .switching import PolicyConfig, SwitchingController
+from .pipeline import Pipeline
+from .switching import PolicyConfig
 
 SCENES = ('general', 'planar', 'mixed')
 PLANE_Z = 8.0  # the dominant plane of the synthetic scenes: z = 8 m, facing the target
@@ -74,37 +74,37 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
     # target image: taken once at the goal, with its own noise
     tgt_px, tgt_vis = true_cam.project(pts, Pose2D(0.0, 0.0, 0.0), noise_px=cfg.noise_px,
                                        rng=rng)
-    estimator = TwoViewEstimator(assumed, cfg.estimator)
-    ctrl = SwitchingController(cfg.controller, assumed.alpha_x, cfg.policy, cfg.limits)
+    # the pipeline the nodes run, from the estimator on (the points are the matches); its
+    # servo saturates the command once, on the frame clock, and ends the run by name
+    pipe = Pipeline({'estimator': cfg.estimator, 'controller': cfg.controller,
+                     'policy': cfg.policy}, assumed, cfg.limits)
+    pipe.start()
     pose = cfg.start
     v = w = 0.0
     rows = []
-    give_up = GiveUp(cfg.controller.give_up_s)  # as core.servo.ServoLoop
-    reason = 'timed_out'
     n_steps = int(round(cfg.duration / cfg.dt))
     for k in range(n_steps + 1):
         t = k * cfg.dt
         cur_px, cur_vis = true_cam.project(pts, pose, noise_px=cfg.noise_px, rng=rng)
         both = tgt_vis & cur_vis
-        g = estimator(cur_px[both], tgt_px[both], stamp=t)
-        out = ctrl.step(t, g)  # the command, saturated once, by the controller
-        # the robot follows it within its own acceleration limits, as the simulated P3-DX
-        # does (sim/world.py): a command the controller drops to zero (no model, converged)
-        # is a ramp for the wheels, not a step
-        v, w = saturate(out.v, out.w, v, w, cfg.dt, cfg.limits)
+        r = pipe.step_points(cur_px[both], tgt_px[both], t)
+        g, out = r.geometry, r.output
+        # the robot follows the command within its own acceleration limits, as the simulated
+        # P3-DX does (sim/world.py): a command the controller drops to zero (no model,
+        # converged) is a ramp for the wheels, not a step
+        v, w = saturate(r.v, r.w, v, w, cfg.dt, cfg.limits)
         rows.append({'t': t, 'x': pose.x, 'z': pose.z, 'phi': pose.phi, 'v': v, 'w': w,
-                     'v_cmd': out.v, 'w_cmd': out.w, 'delta': out.delta, 'phase': out.phase,
+                     'v_cmd': r.v, 'w_cmd': r.w, 'delta': r.state['delta'],
+                     'phase': out.phase if out is not None else r.state['phase'],
                      'n_matches': g.n_matches, 'f_inliers': g.f_inliers,
-                     'h_inliers': g.h_inliers, **out.measured, **out.desired})
-        if out.converged and cfg.stop_on_converged:
-            reason = 'converged'
-            break
-        lost = give_up.update(t, out.delta >= 0)
-        if lost:
-            reason = lost
+                     'h_inliers': g.h_inliers,
+                     **(out.measured if out is not None else {}),
+                     **(out.desired if out is not None else {})})
+        reason = pipe.servo.end_reason
+        if reason and (reason != 'converged' or cfg.stop_on_converged):
             break
         pose = unicycle_step(pose, v, w, cfg.dt)
-    if ctrl.converged:
-        reason = 'converged'
+    ctrl = pipe.servo.ctrl
+    reason = pipe.servo.end_reason or 'timed_out'
     return summarise(rows, cfg.start, ctrl.converged, ctrl.switch_times,
                      {'end_reason': reason})

@@ -37,7 +37,7 @@ def debug_view_cost(scene: str = 'mixed', seed: int = 0, repeats: int = 200,
                     image_profile: str = 'clean', params: Optional[str] = None,
                     poses: Sequence[tuple[float, float, float]] = POSES) -> dict[str, Any]:
     """Median and p99 (ms, over every pose's draws) of drawing one debug image."""
-    from ..pipeline import Pipeline
+    from ..core.pipeline import Pipeline
     from ..sim.image_profiles import apply_profile, frame_rng
     from ..sim.world import P3DXWorld
     cv2.setNumThreads(1)

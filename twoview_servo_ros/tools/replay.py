@@ -2,7 +2,7 @@
 
 replay
     Open loop: the bag's ``camera/image_raw`` frames go through the same core pipeline as
-    the nodes (``FeatureMatcher`` -> ``TwoViewEstimator`` -> ``core.servo.ServoLoop``),
+    the nodes (``core.pipeline.Pipeline``: matcher -> estimator -> servo loop),
     with the intrinsics of the bag's ``camera/camera_info`` and the
     settings of the params YAML (the node sections ``feature_matcher``, ``model_estimator``,
     ``switching_controller`` over ``/**``, as the nodes read them). Writes under ``--out``:
@@ -34,8 +34,9 @@ plot
     ``servo/state``, ``cmd_vel`` (through servo/state), ``odom`` (ground truth, the path
     panel) and ``two_view/geometry`` (inlier counts).
 
-Corrupt, truncated or missing bags: a message on stderr, exit code 1, nothing written (all
-outputs are staged in a hidden directory / file and moved into place at the end).
+A missing bag: exit code 2 (bad input). A corrupt or truncated one: a message on stderr, exit
+code 1, nothing written (all outputs are staged in a hidden directory / file and moved into
+place at the end).
 
 ``start_recorder`` starts ``bag_record`` as a child process for ``twoview-servo sim --record``.
 """
@@ -62,13 +63,11 @@ from .. import graph, layouts
 from ..bag import BagError, BagReader, BagWriter, qos_profile_yaml
 from ..bag import messages as M
 from ..core.camera import PinholeCamera
-from ..core.estimation import TwoViewEstimator
-from ..core.features import FeatureMatcher
 from ..core.geometry_types import TwoViewGeometry
 from ..core.outcome import EXIT_BAD_INPUT, EXIT_RUNTIME
 from ..core.p3dx import VelocityLimits
 from ..core.params import ParamsError
-from ..core.servo import ServoLoop
+from ..core.pipeline import Pipeline
 
 log = logging.getLogger('twoview_servo_ros.replay')
 
@@ -165,23 +164,17 @@ def replay_frames(frames: Iterable[tuple[int, np.ndarray, bool]],
     The servo starts at the first frame stamped >= ``start_ns`` (the first frame if None)
     and is stopped, as by the stop service, from the frame stamped ``stop_ns`` on.
     """
-    matcher = FeatureMatcher(configs['matcher'])
-    matcher.set_target(*target)
-    estimator = TwoViewEstimator(camera, configs['estimator'])
-    loop = ServoLoop(configs['controller'], configs['policy'], camera.alpha_x, limits)
+    pipe = Pipeline(configs, camera, limits)
+    pipe.set_target(*target)
     for stamp_ns, image, rgb in frames:
         if stop_ns is not None and stamp_ns >= stop_ns:
-            if loop.started:
-                loop.stop()
-        elif not loop.started and (start_ns is None or stamp_ns >= start_ns):
-            loop.start()
-        m = matcher.match(image, rgb)
-        # the matches travel as float32 in two_view/matches: the same values here
-        cur = np.asarray(m.current_px, np.float32)
-        tgt = np.asarray(m.target_px, np.float32)
-        stamp = layouts.stamp_to_sec(*layouts.ns_to_stamp(stamp_ns))
-        g = estimator(cur, tgt, stamp)
-        v, w, state, _ = loop.step(g)
+            if pipe.started:
+                pipe.stop()
+        elif not pipe.started and (start_ns is None or stamp_ns >= start_ns):
+            pipe.start()
+        # the stamp as the header carries it (sec, nanosec), as the nodes read it
+        r = pipe.step(image, layouts.stamp_to_sec(*layouts.ns_to_stamp(stamp_ns)), rgb)
+        g, v, w, state = r.geometry, r.v, r.w, r.state
         yield ReplayedFrame(stamp_ns, g, v, w, state)
 
 

@@ -1,7 +1,7 @@
 """``twoview-servo sweep --world sim``: the rendered closed loop from many random starts.
 
 Each run is the lockstep loop of ``twoview-servo sim`` without the DDS hops: the PyBullet
-world renders a frame at servo time t, :class:`~twoview_servo_ros.pipeline.Pipeline` (the
+world renders a frame at servo time t, :class:`~twoview_servo_ros.core.pipeline.Pipeline` (the
 matcher, estimator and servo loop the nodes run, matches passed as the wire's float32) answers
 it, the world drives 1 / camera rate seconds with that command, and so on. The target image is
 rendered at the target pose first (teach by showing). The controller sees only the images,
@@ -37,7 +37,7 @@ from .. import engines
 from ..core.frames import Pose2D
 from ..core.metrics import success
 from ..core.outcome import check_reason
-from ..pipeline import Pipeline
+from ..core.pipeline import Pipeline
 from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 
 Z_RANGE_M = (-10.0, -1.5)
