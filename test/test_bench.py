@@ -13,6 +13,8 @@ import pytest
 
 from twoview_servo_ros import cli  # noqa: E402
 from twoview_servo_ros.tools import bench  # noqa: E402
+from twoview_servo_ros.tools.bench import accuracy, common, load  # noqa: E402
+from twoview_servo_ros.tools.bench import ros as bench_ros  # noqa: E402
 
 DOMAIN_ID = 187
 LOAD_DOMAIN_ID = 160  # the short load benchmark (`bench --load`)
@@ -128,29 +130,29 @@ def test_fit_plane_recovers_the_plane_of_exact_elements():
     from twoview_servo_ros.core.frames import Pose2D
     from twoview_servo_ros.core.geometry_types import TwoViewGeometry
     alpha = 554.0
-    poses = bench.approach_poses(6)
+    poses = common.approach_poses(6)
     geoms = []
     for p in poses:
         H = models.homography(p, np.array([0.0, 0.0, -1.0]), 5.0, alpha)
         geoms.append(TwoViewGeometry(stamp=0.0, n_matches=50, H=H, h_valid=True))
     geoms.append(TwoViewGeometry(stamp=0.0, n_matches=3))  # an invalid frame is ignored
-    assert bench.fit_plane(geoms, poses + [Pose2D(1.0, -2.0, 0.1)], alpha) == \
+    assert accuracy.fit_plane(geoms, poses + [Pose2D(1.0, -2.0, 0.1)], alpha) == \
         pytest.approx(-5.0, rel=1e-6)
-    assert math.isnan(bench.fit_plane(geoms[-1:], poses[:1], alpha))
+    assert math.isnan(accuracy.fit_plane(geoms[-1:], poses[:1], alpha))
 
 
 def test_latency_ratio_subtracts_the_compute_of_the_same_run():
     ros = {'rates': [{'rate_hz': 30.0, 'latency_ms': {'median': 22.0, 'p99': 80.0},
                       'hop_latency_ms': {}}],
            'machine_stalls': {'stalls_per_s': 2.0, 'longest_ms': 60.0}}
-    lr = bench.latency_ratio(ros, {'median': 11.0, 'p99': 20.0})
+    lr = bench_ros.latency_ratio(ros, {'median': 11.0, 'p99': 20.0})
     r = lr['rates'][0]
     assert r['dds_overhead_ms'] == {'median': 11.0, 'p99': 60.0}
     assert r['latency_over_compute'] == {'median': 2.0, 'p99': 4.0}
     assert lr['machine_stalls'] == {'stalls_per_s': 2.0, 'longest_ms': 60.0}
     # a rate timed with its own compute (the same minute's load) uses that one
     ros['rates'][0]['compute_ms'] = {'median': 20.0, 'p99': 40.0}
-    r = bench.latency_ratio(ros, {'median': 11.0, 'p99': 20.0})['rates'][0]
+    r = bench_ros.latency_ratio(ros, {'median': 11.0, 'p99': 20.0})['rates'][0]
     assert r['dds_overhead_ms'] == {'median': 2.0, 'p99': 40.0}
     assert r['latency_over_compute'] == {'median': 1.1, 'p99': 2.0}
 
@@ -185,7 +187,7 @@ def test_ros_rate_counts_the_frames_without_a_geometry():
                 rec['geom_at'][key] = key * 1000 + 2_000_000
                 rec['cmd'].append((key, key * 1000 + 5_000_000, rec['n_pub']))
 
-    r = bench._ros_rate(Ex(), rec, publish, 200.0, 0.1)
+    r = bench_ros.ros_rate(Ex(), rec, publish, 200.0, 0.1)
     n = r['published']
     assert n >= 10
     assert r['dropped_frames'] == sum(1 for k in range(n) if k % 3 == 2)
@@ -229,7 +231,7 @@ def test_stall_probe_counts_the_gaps_of_its_clock():
     steps = [1e-4] * 3000 + [0.0301] + [1e-4] * 3000 + [0.0051] + [1e-4] * 4000
     ticks = iter(np.cumsum([0.0] + steps))
     cpu = min(os.sched_getaffinity(0))
-    out = bench.stall_probe({cpu}, 1.0, clock=lambda: next(ticks))
+    out = bench_ros.stall_probe({cpu}, 1.0, clock=lambda: next(ticks))
     c = out['cores'][str(cpu)]
     assert c['stalls_per_s'] == 1.0 and out['stalls_per_s'] == 1.0
     assert c['longest_ms'] == pytest.approx(30.1, abs=0.05)
@@ -237,8 +239,8 @@ def test_stall_probe_counts_the_gaps_of_its_clock():
 
 
 def test_approach_poses_end_near_the_target():
-    poses = bench.approach_poses(10)
-    assert poses[0] == bench.START
+    poses = common.approach_poses(10)
+    assert poses[0] == common.START
     assert math.hypot(poses[-1].x, poses[-1].z) < 0.15
     assert all(abs(p.phi) < math.radians(30.0) for p in poses)
 
@@ -303,11 +305,11 @@ def test_load_memory_is_sampled(load_result):
 
 def test_memory_figures_growth_and_leak():
     flat = [(0.5 * i, 100.0 + (50.0 if i < 4 else 0.0)) for i in range(40)]  # start-up bump
-    f = bench.memory_figures(flat, warmup_s=5.0, window_s=2.0)
+    f = load.memory_figures(flat, warmup_s=5.0, window_s=2.0)
     assert f['after_warmup_mb'] == f['end_mb'] == 100.0 and f['growth_pct'] == 0.0
     assert f['max_mb'] == 150.0
     leak = [(0.5 * i, 100.0 + 0.5 * i) for i in range(121)]  # 1 MB/s over 60 s
-    f = bench.memory_figures(leak, warmup_s=10.0, window_s=3.0)  # t in [10, 13), [57, 60]
+    f = load.memory_figures(leak, warmup_s=10.0, window_s=3.0)  # t in [10, 13), [57, 60]
     assert f['growth_pct'] == pytest.approx(100.0 * (158.5 - 111.25) / 111.25)
     assert f['slope_mb_per_min'] == pytest.approx(60.0)
-    assert math.isnan(bench.memory_figures([], 1.0, 1.0)['growth_pct'])
+    assert math.isnan(load.memory_figures([], 1.0, 1.0)['growth_pct'])

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any, Sequence
 
 import cv2
 import numpy as np
@@ -15,6 +16,7 @@ import numpy as np
 from .camera import PinholeCamera
 from .geometry_types import TwoViewGeometry
 from .ranges import range_errors
+from .timing import Hook, timed
 
 OPENCV_METHODS = {
     'ransac': cv2.RANSAC,
@@ -362,13 +364,41 @@ def _epipoles(F: np.ndarray) -> tuple[float, float]:
         return float(e_c[0] / e_c[2]), float(e_t[0] / e_t[2])
 
 
+def _fit_homography(cur: np.ndarray, tgt: np.ndarray, config: EstimatorConfig,
+                    h_prior: np.ndarray | None) -> tuple[Any, Any]:
+    """H (target -> current) and its inlier mask by ``config.h_method``; (None, None) when
+    OpenCV finds none."""
+    if config.h_method == 'planar':
+        return fit_planar_homography(cur, tgt, config.h_threshold_px, config.max_iters,
+                                     config.confidence, np.random.default_rng(config.seed),
+                                     h_prior, config.h_prior_keep)
+    cv2.setRNGSeed(config.seed)
+    try:
+        return cv2.findHomography(tgt, cur, OPENCV_METHODS[config.h_method],
+                                  config.h_threshold_px, maxIters=config.max_iters,
+                                  confidence=config.confidence)
+    except cv2.error:  # USAC asserts on some degenerate samples instead of returning None
+        return None, None
+
+
+def _fit_fundamental(cur: np.ndarray, tgt: np.ndarray, config: EstimatorConfig
+                     ) -> tuple[Any, np.ndarray]:
+    """F and its inlier mask by ``config.f_method``."""
+    if config.f_method == 'planar':
+        return fit_planar_fundamental(cur, tgt, config.f_threshold_px, config.max_iters,
+                                      config.confidence, np.random.default_rng(config.seed))
+    return _opencv_fundamental(cur, tgt, config)
+
+
 def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamera,
              config: EstimatorConfig = EstimatorConfig(), stamp: float = 0.0,
-             h_prior: np.ndarray | None = None) -> TwoViewGeometry:
+             h_prior: np.ndarray | None = None, hooks: Sequence[Hook] = ()
+             ) -> TwoViewGeometry:
     """Estimate F and H from matched pixels, current (N, 2) against target (N, 2).
 
     Never raises on bad data: too few or degenerate correspondences come back as a
     :class:`TwoViewGeometry` with ``f_valid = h_valid = False`` and the ``reason``.
+    ``hooks`` are told the time of the robust fits, stages ``H`` and ``F`` (core.timing).
     """
     try:
         cur, tgt = _check_points(current_px, target_px)
@@ -387,18 +417,7 @@ def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamer
                                       '(collinear or coincident)')
     reasons = []
     # --- homography, target -> current
-    if config.h_method == 'planar':
-        H, hmask = fit_planar_homography(cur, tgt, config.h_threshold_px, config.max_iters,
-                                         config.confidence, np.random.default_rng(config.seed),
-                                         h_prior, config.h_prior_keep)
-    else:
-        cv2.setRNGSeed(config.seed)
-        try:
-            H, hmask = cv2.findHomography(tgt, cur, OPENCV_METHODS[config.h_method],
-                                          config.h_threshold_px, maxIters=config.max_iters,
-                                          confidence=config.confidence)
-        except cv2.error:  # USAC asserts on some degenerate samples instead of returning None
-            H, hmask = None, None
+    H, hmask = timed(hooks, 'H', _fit_homography, cur, tgt, config, h_prior)
     h_valid = False
     h_in = 0
     h_res = float('nan')
@@ -422,12 +441,7 @@ def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamer
         hmask = np.zeros(n, bool)
         reasons.append('H: estimation failed')
     # --- fundamental matrix
-    if config.f_method == 'planar':
-        rng = np.random.default_rng(config.seed)
-        F, fmask = fit_planar_fundamental(cur, tgt, config.f_threshold_px, config.max_iters,
-                                          config.confidence, rng)
-    else:
-        F, fmask = _opencv_fundamental(cur, tgt, config)
+    F, fmask = timed(hooks, 'F', _fit_fundamental, cur, tgt, config)
     f_valid = False
     f_in = int(fmask.sum())
     f_res = float('nan')
@@ -467,6 +481,7 @@ class TwoViewEstimator:
     def __init__(self, camera: PinholeCamera, config: EstimatorConfig = EstimatorConfig()):
         self.camera = camera
         self.config = config
+        self.hooks: list[Hook] = []  # timing of the fits, stages H and F (core.timing)
         self._prev: tuple[float, float] | None = None
         self._prev_H: np.ndarray | None = None
 
@@ -476,7 +491,8 @@ class TwoViewEstimator:
 
     def __call__(self, current_px: np.ndarray, target_px: np.ndarray,
                  stamp: float = 0.0) -> TwoViewGeometry:
-        g = estimate(current_px, target_px, self.camera, self.config, stamp, self._prev_H)
+        g = estimate(current_px, target_px, self.camera, self.config, stamp, self._prev_H,
+                     self.hooks)
         self._prev_H = np.array(g.H, float) if g.h_valid else None
         if not g.f_valid:
             return g

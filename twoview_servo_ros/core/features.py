@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from .ranges import range_errors
+from .timing import Hook, timed
 
 # Detector name -> OpenCV factory. Which exist depends on the OpenCV build: the PyPI 5.x
 # wheels ship ORB and SIFT only (see ``available_detectors``).
@@ -180,6 +181,7 @@ class FeatureMatcher:
 
     def __init__(self, config: MatcherConfig | None = None) -> None:
         self.config = config if config is not None else MatcherConfig()
+        self.hooks: list[Hook] = []  # timing: image_conversion, detect_describe (core.timing)
         self._detector = self._make_detector()
         self._target_px: np.ndarray | None = None
         self._target_desc: np.ndarray | None = None
@@ -216,7 +218,10 @@ class FeatureMatcher:
     def detect(self, image: np.ndarray, rgb: bool = True
                ) -> tuple[np.ndarray, np.ndarray | None]:
         """Keypoints (K, 2) float32 pixels and descriptors (K, D) (None when K = 0)."""
-        grey = to_grey(image, rgb, self.config.mono)
+        grey = timed(self.hooks, 'image_conversion', to_grey, image, rgb, self.config.mono)
+        return timed(self.hooks, 'detect_describe', self._detect_grey, grey)
+
+    def _detect_grey(self, grey: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         c = self.config
         if c.grid_rows * c.grid_cols == 1 and c.detector in ('orb', 'sift'):
             # The detector keeps the n_features strongest itself: one pass builds the pyramid

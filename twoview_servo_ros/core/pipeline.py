@@ -2,20 +2,21 @@
 
 The nodes run the same three stages in three processes (``feature_matcher``,
 ``model_estimator``, ``switching_controller``); this object chains them in one process for
-every caller that owns its data: the rendered sweep (images), the bag replay (images), the
-synthetic loop (matches of projected points) and the bench. Between the matcher and the
-estimator the matches take the form they have on the wire (float32, as in
-``two_view/matches``), so an in-process run computes what the node graph computes from the
-same frames.
+every caller that owns its data: the rendered sweep and the bag replay (images), the
+synthetic loop (matches of projected points) and the bench (images, through the real
+message codecs). Between the stages the data passes through a *wire*: by default the
+matches become float32, as in ``two_view/matches``, so an in-process run computes what the
+node graph computes from the same frames; the bench's wire encodes and decodes the
+messages themselves.
 
 Saturation to the robot's limits happens once, inside ``SwitchingController`` (through
-``ServoLoop``), on the image-stamp clock.
+``ServoLoop``), on the image-stamp clock. Timing: ``hooks`` (``core.timing``) are told each
+stage's wall time, the matcher's and the estimator's inner stages included.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Optional
+from typing import Any, Mapping, Optional, Protocol
 
 import numpy as np
 
@@ -26,19 +27,47 @@ from .geometry_types import TwoViewGeometry
 from .p3dx import VelocityLimits
 from .servo import ServoLoop
 from .switching import ServoOutput
+from .timing import Hook, timed
+
+
+class Wire(Protocol):
+    """What happens to the data between the stages, as between the node processes."""
+
+    def matches(self, cur: np.ndarray, tgt: np.ndarray, score: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def geometry(self, g: TwoViewGeometry) -> TwoViewGeometry: ...
+
+    def twist(self, v: float, w: float) -> None: ...
+
+
+class Float32Wire:
+    """The values the wire carries, without the messages: float32 matches (the layout of
+    ``two_view/matches``); the geometry's float64 layout carries it unchanged."""
+
+    def matches(self, cur: np.ndarray, tgt: np.ndarray, score: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(cur, np.float32), np.asarray(tgt, np.float32)
+
+    def geometry(self, g: TwoViewGeometry) -> TwoViewGeometry:
+        return g
+
+    def twist(self, v: float, w: float) -> None:
+        return None
 
 
 @dataclass
 class StepResult:
     """One frame through the pipeline.
 
-    ``matches``: current/target pixels (N, 2) each; ``geometry``: F, H and their health;
-    ``v``, ``w``: the command sent (m/s, rad/s, saturated); ``state``: the servo/state record;
-    ``output``: the controller's own answer (None before the start and after the end);
-    ``timing_ms``: wall time of each stage.
+    ``matches``: current/target pixels (N, 2) each (None from :meth:`Pipeline.step_points`);
+    ``geometry``: F, H and their health, as the estimator made them; ``v``, ``w``: the
+    command sent (m/s, rad/s, saturated); ``state``: the servo/state record; ``output``: the
+    controller's own answer (None before the start and after the end); ``timing_ms``: wall
+    time of each outer stage (match, wire, estimate, control).
     """
 
-    matches: Matches
+    matches: Optional[Matches]
     geometry: TwoViewGeometry
     v: float
     w: float
@@ -51,29 +80,41 @@ class Pipeline:
     """Matcher, estimator and servo loop, built from the section configs of one params file.
 
     ``configs``: ``core.params.configs_from_flat`` output (matcher, estimator, controller,
-    policy; without ``matcher`` only :meth:`step_matches` runs); ``camera``: the intrinsics
-    the servo assumes; ``limits``: the robot's velocity limits.
-    ``hooks``: optional callables ``hook(stage, ms)`` called after each stage (timing).
+    policy; without ``matcher`` only :meth:`step_points` runs); ``camera``: the intrinsics
+    the servo assumes; ``limits``: the robot's velocity limits; ``hooks``: timing hooks
+    (``core.timing``); ``wire``: between the stages (default :class:`Float32Wire`);
+    ``matcher``, ``estimator``: other front ends with the same calls (the bench's
+    baselines), else built from ``configs``.
     """
-
-    STAGES = ('match', 'estimate', 'control')
 
     def __init__(self, configs: Mapping[str, Any], camera: PinholeCamera,
                  limits: VelocityLimits = VelocityLimits(),
-                 hooks: Optional[list[Callable[[str, float], None]]] = None) -> None:
+                 hooks: Optional[list[Hook]] = None, wire: Optional[Wire] = None,
+                 matcher: Any = None, estimator: Any = None) -> None:
         self.configs = dict(configs)
         self.camera = camera
         self.limits = limits
-        self.matcher = FeatureMatcher(configs['matcher']) if 'matcher' in configs else None
-        self.estimator = TwoViewEstimator(camera, configs['estimator'])
+        self.hooks: list[Hook] = list(hooks or [])
+        self.wire = wire if wire is not None else Float32Wire()
+        if matcher is None and 'matcher' in configs:
+            matcher = FeatureMatcher(configs['matcher'])
+        self.matcher = matcher
+        self.estimator = (estimator if estimator is not None
+                          else TwoViewEstimator(camera, configs['estimator']))
+        # one list: a hook added to the pipeline times the inner stages too
+        for stage in (self.matcher, self.estimator):
+            if stage is not None:
+                stage.hooks = self.hooks
         self.servo = ServoLoop(configs['controller'], configs['policy'], camera.alpha_x, limits)
-        self.hooks = list(hooks or [])
+
+    def _need_matcher(self) -> Any:
+        if self.matcher is None:
+            raise ValueError('this pipeline has no matcher section: it takes matches only')
+        return self.matcher
 
     def set_target(self, image: np.ndarray, rgb: bool = True) -> int:
         """Teach by showing: the target image; returns its feature count."""
-        if self.matcher is None:
-            raise ValueError('this pipeline has no matcher section: it takes matches only')
-        return self.matcher.set_target(image, rgb)
+        return self._need_matcher().set_target(image, rgb)
 
     @property
     def started(self) -> bool:
@@ -85,22 +126,20 @@ class Pipeline:
     def stop(self) -> None:
         self.servo.stop()
 
-    def _timed(self, stage: str, fn: Callable[[], Any], timing: dict) -> Any:
-        t0 = time.perf_counter()
-        out = fn()
-        ms = (time.perf_counter() - t0) * 1e3
-        timing[stage] = ms
-        for h in self.hooks:
-            h(stage, ms)
-        return out
+    def _timed(self, stage: str, timing: dict, fn: Any, *args: Any) -> Any:
+        """``fn(*args)``, timed into ``timing`` (summed per stage) and told to the hooks."""
+        def note(s: str, ms: float) -> None:
+            timing[s] = timing.get(s, 0.0) + ms
+        return timed(self.hooks + [note], stage, fn, *args)
 
     def step(self, image: np.ndarray, stamp: float, rgb: bool = True) -> StepResult:
         """One frame taken at ``stamp`` (s): the command that answers it."""
-        if self.matcher is None:
-            raise ValueError('this pipeline has no matcher section: it takes matches only')
+        matcher = self._need_matcher()
         timing: dict[str, float] = {}
-        m = self._timed('match', lambda: self.matcher.match(image, rgb), timing)
-        return self.step_points(m.current_px, m.target_px, stamp, m, timing)
+        m = self._timed('match', timing, matcher.match, image, rgb)
+        cur, tgt = self._timed('wire', timing, self.wire.matches, m.current_px, m.target_px,
+                               m.score)
+        return self.step_points(cur, tgt, stamp, m, timing)
 
     def step_matches(self, m: Matches, stamp: float) -> StepResult:
         """The same from matches already made (a replay of ``two_view/matches``)."""
@@ -113,6 +152,8 @@ class Pipeline:
         timing = {} if timing is None else timing
         cur = np.asarray(current_px, np.float64)
         tgt = np.asarray(target_px, np.float64)
-        g = self._timed('estimate', lambda: self.estimator(cur, tgt, stamp), timing)
-        v, w, state, out = self._timed('control', lambda: self.servo.step(g), timing)
+        g = self._timed('estimate', timing, self.estimator, cur, tgt, stamp)
+        g_wire = self._timed('wire', timing, self.wire.geometry, g)
+        v, w, state, out = self._timed('control', timing, self.servo.step, g_wire)
+        self._timed('wire', timing, self.wire.twist, v, w)
         return StepResult(m, g, v, w, state, out, timing)
