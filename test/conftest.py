@@ -64,6 +64,9 @@ TEST_MARKS = {
     ('test_sweep_sim.py', 'test_run_rendered_feeds'): ('sim',),
     ('test_sweep_sim.py', 'test_success_map'): ('slow',),
     ('test_core_scale.py', 'test_verdict_does_not_fire'): ('slow',),
+    ('test_limits_bind.py', 'test_the_rendered_sweep_run'): ('sim',),
+    ('test_limits_bind.py', 'test_synth_and'): ('slow',),
+    ('test_limits_bind.py', 'test_the_controller_node'): ('ros',),
 }
 
 # fast files' tests that take many seconds each: closed loops of the synthetic scene (one is
