@@ -112,6 +112,8 @@ def test_the_scene_names_are_those_of_the_rendered_worlds():
     assert cli_types.RENDERED_SCENES == scenes.SCENES
     assert set(synthetic.SCENES) < set(scenes.SCENES)
     assert set(cli_types.IMAGE_PROFILES) == set(image_profiles.PROFILES)
+    from twoview_servo_ros.tools.bench.fronts import FRONT_NAMES
+    assert cli_types.FRONTS == FRONT_NAMES
 
 
 def test_synth_exits_3_when_it_does_not_converge(capsys):

@@ -130,3 +130,38 @@ def test_sweep_cli_passes_the_profile_and_reports_it(monkeypatch, tmp_path, caps
     assert '--world sim' in capsys.readouterr().err
     assert cli.main(['sweep', '--n', '1', '--scene', 'photo', '-q']) == 2
     assert '--world sim' in capsys.readouterr().err
+
+
+def test_the_front_end_reaches_the_runs_and_their_pipelines(monkeypatch, tmp_path, capsys):
+    """``sweep --world sim --front strong`` runs bench's strong baseline before the same
+    servo, from the same starts as ours; the synthetic world refuses a front end."""
+    import json
+
+    from twoview_servo_ros import cli
+    from twoview_servo_ros.tools.bench.fronts import OpenCVEstimator, StrongMatcher
+    got = []
+    monkeypatch.setattr(S, 'run_sweep', lambda jobs, workers, on_done=None: got.extend(jobs))
+    out = tmp_path / 'sweep.json'
+    assert cli.main(['sweep', '--world', 'sim', '--n', '2', '--front', 'strong',
+                     '--json', str(out), '-q']) == 0
+    assert [j.front for j in got] == ['strong', 'strong']
+    assert [j.start for j in got] == [j.start for j in S.jobs_for(2, 0, 'mixed', None, None)]
+    assert json.loads(out.read_text())['report']['front'] == 'strong'
+    capsys.readouterr()
+    assert cli.main(['sweep', '--n', '1', '--front', 'strong', '-q']) == 2
+    assert '--world sim' in capsys.readouterr().err
+    with pytest.raises(ValueError, match='front end'):
+        S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), front='orb_tutorial')
+    built = []
+
+    class Recording(S.Pipeline):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            built.append(self)
+    monkeypatch.setattr(S, 'Pipeline', Recording)
+    s = S.run_rendered(S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), front='strong',
+                                     duration_s=0.3))
+    assert s['front'] == 'strong' and s['end_reason'] != 'error', s.get('error')
+    assert isinstance(built[0].matcher, StrongMatcher)
+    assert isinstance(built[0].estimator, OpenCVEstimator)
+    assert s['frames'] >= 3 and s['min_matches'] > 20

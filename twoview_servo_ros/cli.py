@@ -181,6 +181,8 @@ def cmd_sweep(args) -> int:
     if args.image_profile is not None:
         raise ValueError('--image-profile degrades rendered images: add --world sim '
                          '(the synthetic world has --noise-px)')
+    if args.front != 'ours':
+        raise ValueError('--front compares matchers on rendered images: add --world sim')
     jobs = synth_sweep_jobs(args, load_configs(args.params))
     t0 = time.time()
     results: dict[int, dict] = {}
@@ -260,7 +262,7 @@ def cmd_sweep_sim(args) -> int:
     p = args.params or default_params_path()
     profile = args.image_profile or 'clean'
     jobs = sweep_sim.jobs_for(args.n, args.seed, args.scene, args.params, args.give_up_s,
-                              image_profile=profile)
+                              image_profile=profile, front=args.front)
     t0 = time.time()
     runs: list[dict] = []
     pb = report.bar(len(jobs), 'rendered sweep', quiet=args.quiet)
@@ -283,7 +285,7 @@ def cmd_sweep_sim(args) -> int:
     runs.sort(key=lambda r: r['index'])
     return _sweep_output(args, runs, len(jobs), t0, interrupted, world='sim',
                          params_file=str(p), through='in-process pipeline (lockstep)',
-                         image_profile=profile)
+                         image_profile=profile, front=args.front)
 
 
 def add_synth_args(p: argparse.ArgumentParser) -> None:
@@ -360,6 +362,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='--world sim: camera realism of the rendered frames (default clean; '
                    'sim.image_profiles: noise, blur, JPEG, a lighting change between the '
                    'target capture and homing)')
+    p.add_argument('--front', choices=T.FRONTS, default='ours',
+                   help="--world sim: the matcher and estimator before the servo (default "
+                   "ours; tutorial and strong: bench's baselines, for a closed-loop "
+                   "comparison on the same starts)")
     p.add_argument('--params', type=T.existing_path)
     add_give_up_arg(p)
     p.set_defaults(func=cmd_sweep)

@@ -22,6 +22,9 @@ EPILOG = EXIT_CODES_HELP + ' (2 also for an option out of range, a missing file 
 RENDERED_SCENES = ('planar', 'general', 'mixed', 'photo')
 #: the camera realism profiles of ``sim.image_profiles.PROFILES`` (pinned by a test)
 IMAGE_PROFILES = ('clean', 'realistic', 'harsh')
+#: the front ends a rendered sweep can put before the servo (``tools.bench.fronts.FRONT_NAMES``,
+#: pinned by a test): ours, bench's tutorial baseline and its strong baseline
+FRONTS = ('ours', 'tutorial', 'strong')
 
 
 def _num(x: float) -> str:

@@ -38,6 +38,7 @@ from ..core.frames import Pose2D
 from ..core.metrics import success
 from ..core.outcome import check_reason
 from ..core.pipeline import Pipeline
+from .bench.fronts import FRONT_NAMES, front_stages
 from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 
 Z_RANGE_M = (-10.0, -1.5)
@@ -73,9 +74,12 @@ class RenderedRun:
     keep_rows: bool = False
     index: int = 0
     image_profile: str = 'clean'              # sim.image_profiles: clean, realistic, harsh
+    front: str = 'ours'                       # matcher + estimator: bench.fronts.FRONT_NAMES
 
     def __post_init__(self) -> None:
         get_profile(self.image_profile)  # an unknown profile: ValueError before any run
+        if self.front not in FRONT_NAMES:
+            raise ValueError(f'front end {self.front!r} not in {FRONT_NAMES}')
 
     def frame(self, world: Any, frame: int, phase: str) -> np.ndarray:
         """The world's camera image now, through the image profile (module docstring)."""
@@ -115,7 +119,11 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
                     else 1.5 * configs['controller'].T2)
         world = _world(job.scene, job.scene_seed)
         world.reset(Pose2D(0.0, 0.0, 0.0))
-        pipe = Pipeline(configs, world.camera_model(), limits)
+        camera = world.camera_model()
+        make_matcher, make_estimator, _ = front_stages(job.front, configs, camera)
+        pipe = Pipeline(configs, camera, limits,
+                        matcher=make_matcher() if make_matcher else None,
+                        estimator=make_estimator() if make_estimator else None)
         pipe.set_target(job.frame(world, 0, 'target'))
         world.reset(job.start)
         pipe.start()
@@ -153,7 +161,7 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
                  'v': 0.0, 'w': 0.0, 'delta': -1}]
     summary = summarise(rows, job.start, reason == 'converged', switch_times(rows),
                         {'scene': job.scene, 'scene_seed': job.scene_seed,
-                         'image_profile': job.image_profile,
+                         'image_profile': job.image_profile, 'front': job.front,
                          'end_reason': reason, 'index': job.index,
                          'frames': len(rows), 'wall_s': time.perf_counter() - t_wall,
                          'min_matches': int(min(r.get('n_matches', 0) for r in rows)),
@@ -261,10 +269,10 @@ def run_sweep(jobs: list[RenderedRun], engine: engines.Engine | int, on_done=Non
 
 def jobs_for(n: int, seed: int, scene: str, params: Optional[str],
              give_up_s: Optional[float], duration_s: Optional[float] = None,
-             image_profile: str = 'clean') -> list[RenderedRun]:
+             image_profile: str = 'clean', front: str = 'ours') -> list[RenderedRun]:
     """The sweep's runs: ``n`` starts from ``seed`` in ``scene`` (scene seed 0), their
-    frames through ``image_profile``."""
+    frames through ``image_profile``, the servo behind the front end ``front``."""
     return [RenderedRun(start=s, scene=scene, scene_seed=0, params=params,
                         duration_s=duration_s, give_up_s=give_up_s, index=i,
-                        image_profile=image_profile)
+                        image_profile=image_profile, front=front)
             for i, s in enumerate(sample_starts(n, seed))]

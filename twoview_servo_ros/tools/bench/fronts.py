@@ -102,15 +102,6 @@ class Front:
         return pipe
 
 
-def ours_front(configs: Mapping[str, Any], camera: PinholeCamera, limits: VelocityLimits,
-               codec: Codec, target_rgb: np.ndarray) -> Front:
-    m, e = configs['matcher'], configs['estimator']
-    return Front('ours', f'{m.detector} n_features {m.n_features}, ratio {m.ratio}, '
-                 f'cross_check {m.cross_check}; F {e.f_method} {e.f_threshold_px} px, H '
-                 f'{e.h_method} {e.h_threshold_px} px', configs, camera, limits, codec,
-                 target_rgb)
-
-
 # ----------------------------------------------------------------------------------------------
 # The baselines' stages: OpenCV as its tutorials use it
 
@@ -258,16 +249,52 @@ BASELINE_ESTIMATOR = dict(f_method='ransac', f_threshold_px=TUTORIAL_F[1], h_met
                           h_threshold_px=TUTORIAL_H[1], confidence=TUTORIAL_F[2])
 
 
+# the front ends a closed loop can run (``sweep --world sim --front``): ours, or a baseline's
+# matcher and estimator before the same servo
+FRONT_NAMES = ('ours', 'tutorial', 'strong')  # also cli_types.FRONTS, for parsing
+
+
+def front_stages(name: str, configs: Mapping[str, Any], camera: PinholeCamera,
+                 codec: Optional[Codec] = None
+                 ) -> tuple[Optional[Callable[[], Any]], Optional[Callable[[], Any]], str]:
+    """``(make_matcher, make_estimator, describe)`` of the front end ``name`` (FRONT_NAMES);
+    ``None`` factories for ours (the pipeline builds the package's own from ``configs``)."""
+    m, e = configs['matcher'], configs['estimator']
+    if name == 'ours':
+        return None, None, (f'{m.detector} n_features {m.n_features}, ratio {m.ratio}, '
+                            f'cross_check {m.cross_check}; F {e.f_method} {e.f_threshold_px}'
+                            f' px, H {e.h_method} {e.h_threshold_px} px')
+    if name == 'tutorial':
+        wire = codec if codec is not None else Codec()
+        return (lambda: TutorialMatcher(wire),
+                lambda: OpenCVEstimator(camera, *TUTORIAL_F, *TUTORIAL_H, e.min_matches,
+                                        e.min_inliers),
+                f'sift (all keypoints), FLANN kd-tree knn ratio {TutorialMatcher.RATIO}, F '
+                f'FM_RANSAC {TUTORIAL_F[1]} px conf {TUTORIAL_F[2]}, H RANSAC {TUTORIAL_H[1]}'
+                ' px; target recomputed per frame')
+    if name == 'strong':
+        StrongMatcher(m)  # an unsupported detector is refused here, before any frame
+        f = (cv2.USAC_MAGSAC, float(e.f_threshold_px), 0.99)
+        h = (cv2.USAC_MAGSAC, float(e.h_threshold_px))
+        norm = 'Hamming' if m.binary else 'L2'
+        return (lambda: StrongMatcher(m),
+                lambda: OpenCVEstimator(camera, *f, *h, e.min_matches, e.min_inliers),
+                f'{m.detector} nfeatures {m.n_features} (else OpenCV defaults), BF {norm} '
+                f'knn ratio {float(m.ratio)}, F USAC_MAGSAC {f[1]} px conf {f[2]}, H '
+                f'USAC_MAGSAC {h[1]} px; target features computed once')
+    raise ValueError(f'front end {name!r} not in {FRONT_NAMES}')
+
+
+def ours_front(configs: Mapping[str, Any], camera: PinholeCamera, limits: VelocityLimits,
+               codec: Codec, target_rgb: np.ndarray) -> Front:
+    *_, describe = front_stages('ours', configs, camera, codec)
+    return Front('ours', describe, configs, camera, limits, codec, target_rgb)
+
+
 def tutorial_front(configs: Mapping[str, Any], camera: PinholeCamera,
                    limits: VelocityLimits, codec: Codec, target_rgb: np.ndarray) -> Front:
-    e = configs['estimator']
-    return Front(
-        'baseline', f'sift (all keypoints), FLANN kd-tree knn ratio {TutorialMatcher.RATIO}, '
-        f'F FM_RANSAC {TUTORIAL_F[1]} px conf {TUTORIAL_F[2]}, H RANSAC {TUTORIAL_H[1]} px; '
-        'target recomputed per frame', configs, camera, limits, codec, target_rgb,
-        lambda: TutorialMatcher(codec),
-        lambda: OpenCVEstimator(camera, *TUTORIAL_F, *TUTORIAL_H, e.min_matches,
-                                e.min_inliers))
+    mm, me, describe = front_stages('tutorial', configs, camera, codec)
+    return Front('baseline', describe, configs, camera, limits, codec, target_rgb, mm, me)
 
 
 def strong_front(configs: Mapping[str, Any], camera: PinholeCamera, limits: VelocityLimits,
@@ -284,17 +311,8 @@ def strong_front(configs: Mapping[str, Any], camera: PinholeCamera, limits: Velo
     ORB, L2 for SIFT; the ratio and the F / H thresholds are ours too (the params file's
     ``matcher.ratio``, ``estimator.f_threshold_px``, ``h_threshold_px``).
     """
-    m, e = configs['matcher'], configs['estimator']
-    StrongMatcher(m)  # an unsupported detector is refused here, before any frame
-    f = (cv2.USAC_MAGSAC, float(e.f_threshold_px), 0.99)
-    h = (cv2.USAC_MAGSAC, float(e.h_threshold_px))
-    norm = 'Hamming' if m.binary else 'L2'
-    return Front(
-        'strong', f'{m.detector} nfeatures {m.n_features} (else OpenCV defaults), BF {norm} '
-        f'knn ratio {float(m.ratio)}, F USAC_MAGSAC {f[1]} px conf {f[2]}, H USAC_MAGSAC '
-        f'{h[1]} px; target features computed once', configs, camera, limits, codec,
-        target_rgb, lambda: StrongMatcher(m),
-        lambda: OpenCVEstimator(camera, *f, *h, e.min_matches, e.min_inliers))
+    mm, me, describe = front_stages('strong', configs, camera, codec)
+    return Front('strong', describe, configs, camera, limits, codec, target_rgb, mm, me)
 
 
 # ----------------------------------------------------------------------------------------------
