@@ -9,8 +9,8 @@ def one_blas_thread(env=None) -> None:
     """Default the BLAS/OpenMP thread counts of ``env`` (``os.environ``) to 1; set values win.
 
     The package's numpy work is small matrices (the RANSAC fits), and a thread pool per process
-    spins on cores the other processes need: two synthetic loops side by side ran 9x slower
-    with one pool each. Takes effect in a process that has not imported numpy yet (a node, a
+    spins on cores the other processes need, so processes side by side slow each other down
+    many times over. Takes effect in a process that has not imported numpy yet (a node, a
     spawned worker). This module imports nothing heavy, so that the nodes can call it first.
     """
     import os

@@ -421,8 +421,8 @@ class PoseHomographyController(HomographyController):
         - ``h13`` near the goal (``pose_phi_h13``): there ``h13 = alpha (sin phi + (x cos phi +
           z sin phi) / (d_pi / n_z))`` is mostly rotation, the small translation term taken from
           the observer; weight ``e0^2 / (e^2 + e0^2)`` with ``e0 = pose_e0_m``.
-        Measured (`twoview-servo sweep --n 200`, sigma = 1 px): 88 % of the starts within 5 cm
-        and 1 deg with H's heading alone, 96.5 % with both.
+        Both sources are better conditioned than ``h31`` where they are used, so the lateral
+        position inherits a smaller heading error (README, Results: the synthetic sweep).
         """
         c = self.cfg
         a = self.alpha * self.focal_scale
@@ -455,16 +455,14 @@ class PoseHomographyController(HomographyController):
         ``FOCAL_LATCH_EVIDENCE`` times the prior's weight, the configured value is used.
 
         Then the estimate is used on the side where it is safe to be wrong. A true focal length
-        SHORTER than configured destabilises the posture law near the goal already at 10 %
-        (mixed scene, noise-free: x0.9 ended 4-9 cm and up to 30 deg off without the
-        estimate); a longer one, up to about 15 %, costs a few mm. Noise alone reads a correct
-        focal length from 4 % short to 7 % long (40 runs at sigma = 1 px: the far frames at
-        large |phi| weigh most and fit worst, and the target image's noise is frozen into every
-        H; used on both sides, that made 21 of 60 sweep runs fail). So a shorter estimate is
-        used as it is (a correct camera read 4 % short then looks 4 % long: the harmless
-        side), a longer one only once it is more than ``focal_band`` (15 %) long, and from then
-        on (latched). Noise-free, every paper start then ends within 1.3 cm from x0.75 to
-        x1.25. ``focal_band: 0`` always uses the estimate.
+        SHORTER than configured puts the observed pose's origin behind the robot and
+        destabilises the posture law near the goal; a longer one puts it ahead, which costs
+        little. Image noise alone biases the estimate by several per cent either way (the far
+        frames at large |phi| weigh most and fit worst, and the target image's noise is frozen
+        into every H). So a shorter estimate is used as it is (a correct camera read a little
+        short then looks a little long: the harmless side), a longer one only once it is more
+        than ``focal_band`` long, and from then on (latched). ``focal_band: 0`` always uses the
+        estimate. The figures behind these choices are in the README's Results.
         """
         if not self.cfg.focal_online:
             return
@@ -535,9 +533,9 @@ class PoseHomographyController(HomographyController):
             theta + math.pi if theta <= -math.pi / 2 else theta)
         # The line's sign is undefined with the goal beside the robot (th_line -> +-pi/2):
         # a robot parked with a lateral residual, its camera swinging ahead of and behind the
-        # goal as it turns, flipped th_s by pi sw and hunted in heading (rendered (1,-3,0):
-        # +-1.5 deg, w jumping by 0.12 rad/s). Near the goal (sw small) the bearing is
-        # weighted by cos^2 th_line, which vanishes there; far away (sw -> 1) it is unchanged.
+        # goal as it turns, would flip th_s by pi sw and hunt in heading. Near the goal (sw
+        # small) the bearing is weighted by cos^2 th_line, which vanishes there; far away
+        # (sw -> 1) it is unchanged.
         side = 1.0 - (1.0 - math.cos(th_line) ** 2) * (1.0 - sw)
         th_s = sw * side * th_line
         a_s = wrap_angle(th_s - phi)
