@@ -207,65 +207,14 @@ def _run(args: argparse.Namespace) -> int:
                               for make in (ours_front, tutorial_front, strong_front))
         res = run_pipelines([ours, base, strong], msgs, poses, camera, d_over_nz, repeats,
                             log)
-        frames_err = {k: v['frames'] for k, v in res.items()}
-        common_s = accuracy_common(frames_err, ('ours', 'strong'))
-        common_t = accuracy_common(frames_err, ('ours', 'baseline'))
-        results = {
-            'per_frame_ms': res['ours']['per_frame_ms'],
-            'baseline_per_frame_ms': res['baseline']['per_frame_ms'],
-            'speedup_vs_baseline': (res['baseline']['per_frame_ms']['median']
-                                    / res['ours']['per_frame_ms']['median']),
-            'stages_ms': res['ours']['stages_ms'],
-            'baseline_stages_ms': res['baseline']['stages_ms'],
-            'accuracy': {'ours': res['ours']['accuracy'],
-                         'baseline': res['baseline']['accuracy'],
-                         'strong': res['strong']['accuracy'],
-                         'model': 'core.models epipoles / homography_elements, '
-                                  f'd_pi/n_z = {d_over_nz} (the wall); *_fitted: against the '
-                                  'plane each estimate fits best (d_over_nz_fitted)'},
-            'strong_baseline': {
-                'describe': strong.describe,
-                'per_frame_ms': res['strong']['per_frame_ms'],
-                'stages_ms': res['strong']['stages_ms'],
-                'speedup': (res['strong']['per_frame_ms']['median']
-                            / res['ours']['per_frame_ms']['median']),
-                'accuracy_common': {'ours': common_s['ours'], 'strong': common_s['strong']},
-                'common_frames': common_s['common_frames'],
-                'common_frames_h': common_s['common_frames_h'],
-            },
-            'baseline_common': {
-                'accuracy_common': {'ours': common_t['ours'],
-                                    'tutorial': common_t['baseline']},
-                'common_frames': common_t['common_frames'],
-                'common_frames_h': common_t['common_frames_h'],
-            },
-        }
+        results = vision_results(res, strong, d_over_nz)
         stopping.keep_partial(results=results)  # what an interrupted bench's JSON keeps
         if args.profile:
             log('profiling')
             results['profile'] = {p.name: profile_pipeline(p, msgs)
                                   for p in (ours, base, strong)}
-        loop_file = str(args.loop_params or params_file)
-        loop_cfg, loop_limits = node_configs(loop_file)
-        dur = args.loop_duration or (10.0 if quick else 1.5 * loop_cfg['controller'].T2)
-        if loop == 'sim':
-            log(f'closed loop in the simulator, {dur:g} s each, {Path(loop_file).name}')
-            loops = {'ours': sim_loop(world, ours, loop_cfg, loop_limits, dur),
-                     'baseline': sim_loop(world, base, loop_cfg, loop_limits, dur)}
-        elif loop == 'synth':
-            noise = {k: res[k]['accuracy']['f_residual_px_median'] for k in res}
-            noise = {k: v if math.isfinite(v) else 1.0 for k, v in noise.items()}
-            base_est = dataclasses.replace(configs['estimator'], **BASELINE_ESTIMATOR)
-            loops = {'ours': synth_loop(loop_cfg, loop_limits, configs['estimator'],
-                                        noise['ours'], dur, args.scene),
-                     'baseline': synth_loop(loop_cfg, loop_limits, base_est,
-                                            noise['baseline'], dur, args.scene)}
-        else:
-            loops = {}
-        results['final_error_m'] = {k: loops[k]['final_error_m'] if loops else math.nan
-                                    for k in ('ours', 'baseline')}
-        results['closed_loop'] = {'kind': loop, 'duration_s': dur, 'start': list(START),
-                                  'params': loop_file, **loops}
+        results.update(closed_loops(args, loop, params_file, configs, res, world,
+                                    (ours, base), log))
         if not args.no_sim:
             log('simulator fps / real-time factor')
             results['sim'] = sim_figures(args.scene, args.seed, poses,
@@ -306,6 +255,73 @@ def _run(args: argparse.Namespace) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(finite_or_none(results), indent=1))
     return 0
+
+
+def vision_results(res: dict[str, dict], strong: Any, d_over_nz: Optional[float]
+                   ) -> dict[str, Any]:
+    """The vision figures of the three pipelines (2. and 3. above) as the JSON holds them."""
+    frames_err = {k: v['frames'] for k, v in res.items()}
+    common_s = accuracy_common(frames_err, ('ours', 'strong'))
+    common_t = accuracy_common(frames_err, ('ours', 'baseline'))
+    return {
+        'per_frame_ms': res['ours']['per_frame_ms'],
+        'baseline_per_frame_ms': res['baseline']['per_frame_ms'],
+        'speedup_vs_baseline': (res['baseline']['per_frame_ms']['median']
+                                / res['ours']['per_frame_ms']['median']),
+        'stages_ms': res['ours']['stages_ms'],
+        'baseline_stages_ms': res['baseline']['stages_ms'],
+        'accuracy': {'ours': res['ours']['accuracy'],
+                     'baseline': res['baseline']['accuracy'],
+                     'strong': res['strong']['accuracy'],
+                     'model': 'core.models epipoles / homography_elements, '
+                              f'd_pi/n_z = {d_over_nz} (the wall); *_fitted: against the '
+                              'plane each estimate fits best (d_over_nz_fitted)'},
+        'strong_baseline': {
+            'describe': strong.describe,
+            'per_frame_ms': res['strong']['per_frame_ms'],
+            'stages_ms': res['strong']['stages_ms'],
+            'speedup': (res['strong']['per_frame_ms']['median']
+                        / res['ours']['per_frame_ms']['median']),
+            'accuracy_common': {'ours': common_s['ours'], 'strong': common_s['strong']},
+            'common_frames': common_s['common_frames'],
+            'common_frames_h': common_s['common_frames_h'],
+        },
+        'baseline_common': {
+            'accuracy_common': {'ours': common_t['ours'],
+                                'tutorial': common_t['baseline']},
+            'common_frames': common_t['common_frames'],
+            'common_frames_h': common_t['common_frames_h'],
+        },
+    }
+
+
+def closed_loops(args: argparse.Namespace, loop: str, params_file: str, configs: dict,
+                 res: dict[str, dict], world: Any, fronts: tuple[Any, Any], log: Log
+                 ) -> dict[str, Any]:
+    """``final_error_m`` and ``closed_loop``: ours and the tutorial baseline closing the loop
+    (``--loop sim|synth|none``) under the controller of ``--loop-params``."""
+    ours, base = fronts
+    loop_file = str(args.loop_params or params_file)
+    loop_cfg, loop_limits = node_configs(loop_file)
+    dur = args.loop_duration or (10.0 if args.quick else 1.5 * loop_cfg['controller'].T2)
+    if loop == 'sim':
+        log(f'closed loop in the simulator, {dur:g} s each, {Path(loop_file).name}')
+        loops = {'ours': sim_loop(world, ours, loop_cfg, loop_limits, dur),
+                 'baseline': sim_loop(world, base, loop_cfg, loop_limits, dur)}
+    elif loop == 'synth':
+        noise = {k: res[k]['accuracy']['f_residual_px_median'] for k in res}
+        noise = {k: v if math.isfinite(v) else 1.0 for k, v in noise.items()}
+        base_est = dataclasses.replace(configs['estimator'], **BASELINE_ESTIMATOR)
+        loops = {'ours': synth_loop(loop_cfg, loop_limits, configs['estimator'],
+                                    noise['ours'], dur, args.scene),
+                 'baseline': synth_loop(loop_cfg, loop_limits, base_est,
+                                        noise['baseline'], dur, args.scene)}
+    else:
+        loops = {}
+    return {'final_error_m': {k: loops[k]['final_error_m'] if loops else math.nan
+                              for k in ('ours', 'baseline')},
+            'closed_loop': {'kind': loop, 'duration_s': dur, 'start': list(START),
+                            'params': loop_file, **loops}}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
