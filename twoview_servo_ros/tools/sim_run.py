@@ -510,6 +510,46 @@ def _summary(ev: Evaluator, states: list[dict], args: argparse.Namespace,
     return summary
 
 
+def watch(ev: 'Evaluator', procs: dict[str, subprocess.Popen], fault: Optional['MatcherFault'],
+          giveup: GiveUp, duration: float, bar: '_Progress', log_dir: Path) -> str:
+    """Follow the servo's states until the run ends; its end reason. The states after the
+    ending frame are dropped (what follows depends on when ``stop`` lands). RuntimeError when
+    a node process dies, TimeoutError when the loop makes no progress."""
+    wall0 = time.monotonic()
+    seen = 0
+    while True:
+        ev.spin(0.05)
+        if fault is not None:
+            fault.poll(procs)
+        dead = [n for n, p in procs.items() if p.poll() is not None
+                and not (fault is not None and fault.down and n == 'matcher_node')]
+        if dead:
+            raise RuntimeError(f'node processes exited: {dead} (logs in {log_dir})')
+        end = None
+        for i in range(seen, len(ev.states)):
+            st = ev.states[i]
+            if st['phase'] == 'idle':  # an answer to a frame before `start`
+                continue
+            why = st.get('end_reason') or giveup.update(st['stamp'], st['delta'] >= 0)
+            if st['converged']:
+                end = (i, 'converged')
+            elif st['t_servo'] >= duration:
+                end = (i, 'timed_out')
+            elif why is not None:
+                end = (i, why)
+            if end is not None:
+                break
+        if ev.states:
+            last = ev.states[end[0] if end else -1]
+            bar.update(last, ev.health.get(int(round(last['stamp'] * 1e9))), giveup)
+        seen = len(ev.states)
+        if end is not None:
+            del ev.states[end[0] + 1:]
+            return end[1]
+        if time.monotonic() - wall0 > 30.0 * duration + 120.0:
+            raise TimeoutError('the loop made no progress')
+
+
 def _run(args: argparse.Namespace) -> int:
     quiet = bool(getattr(args, 'quiet', False))
     params_file = str(Path(args.params) if args.params else default_params_path())
@@ -558,40 +598,7 @@ def _run(args: argparse.Namespace) -> int:
                                  files, ev, ev.keep_target(t_target_image), log.info)
         wall0 = time.monotonic()
         bar = _Progress(duration, quiet)
-        seen = 0
-        while True:
-            ev.spin(0.05)
-            if fault is not None:
-                fault.poll(procs)
-            dead = [n for n, p in procs.items() if p.poll() is not None
-                    and not (fault is not None and fault.down and n == 'matcher_node')]
-            if dead:
-                raise RuntimeError(f'node processes exited: {dead} (logs in {log_dir})')
-            end = None
-            for i in range(seen, len(ev.states)):
-                st = ev.states[i]
-                if st['phase'] == 'idle':  # an answer to a frame before `start`
-                    continue
-                why = st.get('end_reason') or giveup.update(st['stamp'], st['delta'] >= 0)
-                if st['converged']:
-                    end = (i, 'converged')
-                elif st['t_servo'] >= duration:
-                    end = (i, 'timed_out')
-                elif why is not None:
-                    end = (i, why)
-                if end is not None:
-                    break
-            if ev.states:
-                last = ev.states[end[0] if end else -1]
-                bar.update(last, ev.health.get(int(round(last['stamp'] * 1e9))), giveup)
-            seen = len(ev.states)
-            if end is not None:
-                # the run ends at that frame: what follows depends on when `stop` lands
-                reason = end[1]
-                del ev.states[end[0] + 1:]
-                break
-            if time.monotonic() - wall0 > 30.0 * duration + 120.0:
-                raise TimeoutError('the loop made no progress')
+        reason = watch(ev, procs, fault, giveup, duration, bar, log_dir)
         ev.recording = False
         states = list(ev.states)
         alive = {n: p.poll() is None for n, p in procs.items()}
