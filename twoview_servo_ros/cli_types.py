@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 from .core.outcome import EXIT_CODES_HELP
 
@@ -106,6 +106,22 @@ def existing_path(text: str) -> str:
     if not Path(text).exists():
         raise argparse.ArgumentTypeError(f'{text} does not exist')
     return text
+
+
+def subcommand(sub: Any, name: str, help: str, doc: Optional[str],
+               add_arguments: Optional[Callable[[argparse.ArgumentParser], None]] = None,
+               func: Optional[Callable[[argparse.Namespace], int]] = None
+               ) -> argparse.ArgumentParser:
+    """A subcommand's parser: ``doc`` (its module's docstring) as the description, laid out
+    as written, the exit codes at the end of ``--help``, then ``add_arguments`` and ``func``
+    (what the command runs) when given."""
+    p = add_epilog(sub.add_parser(name, help=help, description=doc,
+                                  formatter_class=argparse.RawDescriptionHelpFormatter))
+    if add_arguments is not None:
+        add_arguments(p)
+    if func is not None:
+        p.set_defaults(func=func)
+    return p
 
 
 def add_epilog(p: argparse.ArgumentParser) -> argparse.ArgumentParser:

@@ -518,10 +518,8 @@ def _guarded(fn):
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser('replay', help='run the pipeline open loop over a recorded bag and '
-                       'compare with the recorded commands',
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    T.add_epilog(p)
+    p = T.subcommand(sub, 'replay', 'run the pipeline open loop over a recorded bag and '
+                     'compare with the recorded commands', __doc__)
     p.add_argument('bag', type=T.existing_path, help='rosbag2 directory (MCAP or sqlite3)')
     g = p.add_mutually_exclusive_group()
     g.add_argument('--target', metavar='IMAGE', help='target image file')

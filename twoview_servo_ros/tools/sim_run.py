@@ -70,13 +70,8 @@ CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homogra
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    p = subparsers.add_parser('sim', help='closed loop in the PyBullet world through the '
-                              'ROS 2 nodes (separate processes, lockstep)',
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(T.add_epilog(p))
-    p.set_defaults(func=run)
-    return p
+    return T.subcommand(subparsers, 'sim', 'closed loop in the PyBullet world through the '
+                        'ROS 2 nodes (separate processes, lockstep)', __doc__, add_arguments, run)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -102,8 +102,8 @@ def video(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser('video', help='MP4 or GIF of a recorded run from its debug images',
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = T.subcommand(sub, 'video', 'MP4 or GIF of a recorded run from its debug images',
+                     __doc__)
     p.add_argument('bag', help='rosbag2 directory (from `sim --record DIR`)')
     p.add_argument('out', help='output .mp4 or .gif')
     p.add_argument('--topic', default=DEBUG_IMAGE, help='image topic (Image or CompressedImage)')

@@ -99,13 +99,9 @@ from .table import TARGETS, print_table
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    p = subparsers.add_parser('bench', help='speed and accuracy benchmark: ours against a '
-                              'tutorial baseline, the ROS nodes, the simulator',
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(T.add_epilog(p))
-    p.set_defaults(func=run)
-    return p
+    return T.subcommand(subparsers, 'bench', 'speed and accuracy benchmark: ours against a '
+                        'tutorial baseline, the ROS nodes, the simulator', __doc__,
+                        add_arguments, run)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
