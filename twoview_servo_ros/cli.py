@@ -250,8 +250,11 @@ def _sweep_output(args, runs: list[dict], n_planned: int, t0: float, interrupted
         Path(args.json).write_text(json.dumps(out, indent=1))
     if getattr(args, 'plot', None) and runs:
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-        sweep_sim.plot_success_map(runs, args.plot, f'{info.get("world")} sweep, '
-                                   f'{args.scene} scene, seed {args.seed}')
+        extras = [f'{info[k]} {k.replace("_", " ")}' for k in ('image_profile', 'front')
+                  if info.get(k) not in (None, 'clean', 'ours')]
+        sweep_sim.plot_success_map(runs, args.plot, ', '.join(
+            [f'{info.get("world")} sweep', f'{args.scene} scene', *extras,
+             f'seed {args.seed}']))
     return EXIT_INTERRUPTED if interrupted else 0
 
 
