@@ -6,7 +6,7 @@ What is measured (all in one run, so the figures share the machine's load):
    (0, 0, 0) and ``--frames`` current images along a recorded approach: a smooth lane change
    from (1, -3, 0 deg) to the target, ``x = x0 (1 - smoothstep(s))``, ``z = z0 (1 - s)``,
    the heading along the path (0 at both ends, about 27 deg in the middle), ``s`` up to 0.97.
-2. Vision + control, one core. Two configurations process the same frames, from the
+2. Vision + control, one core. Three configurations process the same frames, from the
    sensor_msgs/Image to the cmd_vel, ``--repeats`` times, interleaved:
 
    - ``ours``: the params file's matcher and estimator (config/twoview_servo.yaml), the
@@ -15,17 +15,20 @@ What is measured (all in one run, so the figures share the machine's load):
      ``findFundamentalMat(FM_RANSAC, 3 px, 0.99)``, ``findHomography(RANSAC, 5 px)``, the
      target's grey image and features recomputed for every frame;
    - ``strong`` (JSON ``strong_baseline``), the best standard OpenCV pipeline a user would
-     write instead: the target's ORB features computed once (OpenCV's ORB defaults but
-     ``nfeatures`` = ours), brute-force Hamming knn with the ratio test (ours' ratio),
+     write instead: our detector as OpenCV builds it (SIFT by default; its defaults but
+     ``nfeatures`` = ours), the target's features computed once, brute-force knn (L2, or
+     Hamming for ORB) with the ratio test (ours' ratio),
      ``findFundamentalMat(USAC_MAGSAC)`` and ``findHomography(USAC_MAGSAC)`` at ours'
      thresholds. ``speedup`` = its time / ours.
 
-   Both feed the same ``SwitchingController`` (servo clock 10 Hz) and the same codecs.
-   ``per_frame_ms`` is the end-to-end time of a frame (median over the repeats, then median
-   and p99 over the frames); ``stages_ms`` the medians of image_conversion, detect_describe,
-   match, F, H (the robust fits alone; ``estimate_other`` is the rest of the estimator),
-   controller and message_encoding (matches and geometry encoded and decoded, the twist
-   encoded).
+   Each is a ``core.pipeline.Pipeline`` (``fronts``): its own matcher and estimator, then
+   the same servo loop (servo clock 10 Hz, the params file's velocity limits), with the
+   message codecs as the wire between the stages. The stage times come from the pipeline's
+   timing hooks (``core.timing``). ``per_frame_ms`` is the end-to-end time of a frame
+   (median over the repeats, then median and p99 over the frames); ``stages_ms`` the medians
+   of image_conversion, detect_describe, match, F, H (the robust fits alone;
+   ``estimate_other`` is the rest of the estimator), controller and message_encoding
+   (matches and geometry encoded and decoded, the twist encoded).
 3. Accuracy on the same frames: the estimated epipoles (e_cx, e_tx) and homography elements
    (h13, h33) against the analytic planar-motion model (``core.models``; the plane is the
    scene's dominant wall, ``d_pi / n_z = -wall_x``), median absolute errors over the frames
