@@ -141,10 +141,6 @@ class Pipeline:
                                m.score)
         return self.step_points(cur, tgt, stamp, m, timing)
 
-    def step_matches(self, m: Matches, stamp: float) -> StepResult:
-        """The same from matches already made (a replay of ``two_view/matches``)."""
-        return self.step_points(m.current_px, m.target_px, stamp, m)
-
     def step_points(self, current_px: np.ndarray, target_px: np.ndarray, stamp: float,
                     m: Optional[Matches] = None, timing: Optional[dict] = None) -> StepResult:
         """The estimator and the servo from corresponding pixels (N, 2) each, as given:

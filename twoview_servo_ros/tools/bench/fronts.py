@@ -86,7 +86,6 @@ class Front:
         self.configs, self.camera, self.limits = dict(configs), camera, limits
         self.codec, self.target_rgb = codec, target_rgb
         self.make_matcher, self.make_estimator = make_matcher, make_estimator
-        self.n_target = self.build().matcher.n_target_features
 
     def build(self, hooks: Optional[list[Hook]] = None,
               servo_configs: Optional[Mapping[str, Any]] = None,
@@ -339,12 +338,14 @@ def run_pipelines(pipes: Sequence['Front'], msgs: Sequence[Any], poses: Sequence
     per_frame = {p.name: np.full((repeats, len(msgs)), np.nan) for p in pipes}
     stages = {p.name: {s: np.full((repeats, len(msgs)), np.nan) for s in STAGES} for p in pipes}
     geoms: dict[str, list] = {p.name: [] for p in pipes}
+    n_target: dict[str, int] = {}
     with report.bar(repeats * len(pipes) * len(msgs), 'bench', unit='frame',
                     quiet=log.quiet) as pb:
         for r in range(repeats):
             for p in pipes:
                 timer = Timer()
                 pipe = p.build([timer])
+                n_target[p.name] = pipe.matcher.n_target_features
                 pb.set_postfix_str(f'{p.name} pass {r + 1}/{repeats}')
                 for k, msg in enumerate(msgs):
                     g, ms = process_frame(pipe, p.codec, msg, k / CAMERA_HZ, timer)
@@ -373,7 +374,7 @@ def run_pipelines(pipes: Sequence['Front'], msgs: Sequence[Any], poses: Sequence
                 float(np.median(vals)) if vals else math.nan)
         out[p.name] = {
             'describe': p.describe,
-            'target_features': int(p.n_target),
+            'target_features': int(n_target[p.name]),
             'per_frame_ms': stats(frame_ms),
             'stages_ms': {s: float(np.median(np.median(stages[p.name][s], axis=0)))
                           for s in STAGES},
