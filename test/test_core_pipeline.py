@@ -44,6 +44,11 @@ def test_hooks_hear_every_stage_and_the_inner_ones_fit_inside():
         if outer:
             assert heard[inner] <= heard[outer] + 1e-6, (inner, outer, heard)
     assert set(r.timing_ms) == {s for s, outer in timing.STAGES.items() if not outer}
+    own = timing.own_times(heard)
+    assert own['match'] == pytest.approx(heard['match'] - heard['image_conversion']
+                                         - heard['detect_describe'])
+    assert own['estimate'] == pytest.approx(heard['estimate'] - heard['F'] - heard['H'])
+    assert own['control'] == heard['control'] and own['F'] == heard['F']
     assert r.matches is not None and len(r.matches) > 0
 
 

@@ -7,7 +7,7 @@ the code as it runs instead of patching it. With no hooks a stage costs one call
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 Hook = Callable[[str, float], None]
 
@@ -18,6 +18,13 @@ STAGES = {
     'detect_describe': 'match',    # FeatureMatcher: keypoints and descriptors
     'F': 'estimate', 'H': 'estimate',  # TwoViewEstimator: the robust fits alone
 }
+
+
+def own_times(ms: Mapping[str, float]) -> dict[str, float]:
+    """Each stage of :data:`STAGES` without the stages inside it, from summed wall times
+    ``ms`` (ms, by stage; a stage not timed counts 0)."""
+    return {s: ms.get(s, 0.0) - sum(ms.get(i, 0.0) for i, outer in STAGES.items() if outer == s)
+            for s in STAGES}
 
 
 def timed(hooks: Sequence[Hook], stage: str, fn: Callable[..., Any], *args: Any,

@@ -32,7 +32,7 @@ from ...core.frames import Pose2D
 from ...core.geometry_types import TwoViewGeometry
 from ...core.p3dx import VelocityLimits
 from ...core.pipeline import Pipeline
-from ...core.timing import Hook, timed
+from ...core.timing import Hook, own_times, timed
 from .accuracy import accuracy_summary, fit_plane, frame_errors
 from .common import CAMERA_HZ, Codec, Log, stats
 
@@ -58,15 +58,11 @@ class Timer:
         """``image_conversion``: the image message decoded (``decode``) and made grey;
         ``match``: the matcher without its inner stages; ``estimate_other``: the estimator
         without the robust fits; ``message_encoding``: the pipeline's wire."""
-        g = self.ms.get
-        return {'image_conversion': g('decode', 0.0) + g('image_conversion', 0.0),
-                'detect_describe': g('detect_describe', 0.0),
-                'match': g('match', 0.0) - g('image_conversion', 0.0)
-                - g('detect_describe', 0.0),
-                'F': g('F', 0.0), 'H': g('H', 0.0),
-                'estimate_other': g('estimate', 0.0) - g('F', 0.0) - g('H', 0.0),
-                'controller': g('control', 0.0),
-                'message_encoding': g('wire', 0.0)}
+        own = own_times(self.ms)
+        return {'image_conversion': self.ms.get('decode', 0.0) + own['image_conversion'],
+                'detect_describe': own['detect_describe'], 'match': own['match'],
+                'F': own['F'], 'H': own['H'], 'estimate_other': own['estimate'],
+                'controller': own['control'], 'message_encoding': own['wire']}
 
 
 class Front:
