@@ -76,6 +76,7 @@ SLOW: tuple[str, ...] = tuple(f'test_core_control.py::{name}' for name in (
     'test_switching_commands_respect_the_limits', 'test_switching_mixed_noise_free',
     'test_switching_mixed_with_pixel_noise', 'test_other_scenes_with_pixel_noise',
     'test_focal_length_too_long_still_converges', 'test_focal_length_25_percent_off',
+    'test_focal_length_10_and_20_percent_off_under_noise',
     'test_paper_homography_law_still_available', 'test_planar_scene_is_homography',
     'test_general_scene_epipolar_then_homography', 'test_fixed_schedule_switches',
     'test_principal_point_error_still_converges', 'test_rho_changes_the_pace',

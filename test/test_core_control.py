@@ -9,7 +9,7 @@ from twoview_servo_ros.core.controllers import (ControllerConfig, EpipolarContro
                                                 HomographyController, Measurement)
 from twoview_servo_ros.core.frames import Pose2D
 from twoview_servo_ros.core.geometry_types import TwoViewGeometry
-from twoview_servo_ros.core.models import epipoles, homography
+from twoview_servo_ros.core.models import epipoles, homography, pose_from_homography
 from twoview_servo_ros.core.p3dx import VelocityLimits, saturate
 from twoview_servo_ros.core.switching import (HOMOGRAPHY, NO_MODEL,
                                               SwitchingController, schedule_policy)
@@ -263,6 +263,31 @@ def test_focal_estimate_is_used_on_the_safe_side():
     assert _focal_after(1.25, degs[:2]) == 1.0  # too little evidence yet: the configured one
     with pytest.raises(ValueError, match='focal_band'):
         ControllerConfig(focal_band=-0.1)
+
+
+def test_focal_margin_reads_h_with_a_shorter_focal_length():
+    """The posture law reads H with the focal length in use shortened by ``focal_margin``;
+    the estimate itself (``focal_scale``) is not shortened."""
+    from twoview_servo_ros.core.controllers import PoseHomographyController
+    c = PoseHomographyController(ControllerConfig(focal_margin=0.1), A)
+    assert c.focal_scale == 1.0 and c.law_alpha == pytest.approx(0.9 * A)
+    assert PoseHomographyController(ControllerConfig(focal_margin=0.0), A).law_alpha == A
+    H = homography(P(-1.0, -6.0, 10.0), np.array([0.0, 0.0, -1.0]), 8.0, A)
+    m = Measurement(0.0, h13=H[0, 2], h33=H[2, 2], H=H, h_valid=True)
+    assert c.pose(m) == pytest.approx(pose_from_homography(H, 0.9 * A, c.d))
+    with pytest.raises(ValueError, match='focal_margin'):
+        ControllerConfig(focal_margin=0.6)
+
+
+@pytest.mark.parametrize('focal, start', [(0.9, (-2, -10, -20)), (1.2, (-2, -10, -20))])
+def test_focal_length_10_and_20_percent_off_under_noise(focal, start):
+    """At sigma = 1 px the focal estimate is a few per cent off either way. Used as it is, it
+    lands on the unstable (long) side half the time: these runs ended 10 cm off (x0.9, timed
+    out) and 15.5 cm / 47 deg off (x1.2, target lost) before ``focal_margin``."""
+    r = run_synthetic(SynthConfig(start=P(*start), scene='mixed', focal_scale=focal,
+                                  noise_px=1.0, seed=0))
+    e = r.summary['final_error']
+    assert e['position_m'] <= 0.05 and e['phi_deg'] <= 1.0, e
 
 
 def test_paper_homography_law_still_available():

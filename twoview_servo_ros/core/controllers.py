@@ -88,6 +88,7 @@ class ControllerConfig:
     focal_online: bool = True
     focal_prior: float = 0.05
     focal_band: float = 0.15
+    focal_margin: float = 0.06
     scale_online: bool = False
     converge_pose_m: float = 0.02
     converge_phi_deg: float = 0.5
@@ -425,7 +426,7 @@ class PoseHomographyController(HomographyController):
         position inherits a smaller heading error (README, Results: the synthetic sweep).
         """
         c = self.cfg
-        a = self.alpha * self.focal_scale
+        a = self.law_alpha
         x, z, phi = pose_from_homography(m.H, a, self.d)
         if c.pose_phi_epipoles_m > 0 and m.f_valid and structure:
             wgt = min(max(math.hypot(x, z) / c.pose_phi_epipoles_m - 1.0, 0.0), 1.0)
@@ -462,7 +463,8 @@ class PoseHomographyController(HomographyController):
         into every H). So a shorter estimate is used as it is (a correct camera read a little
         short then looks a little long: the harmless side), a longer one only once it is more
         than ``focal_band`` long, and from then on (latched). ``focal_band: 0`` always uses the
-        estimate. The figures behind these choices are in the README's Results.
+        estimate. Whatever is in use, the law reads H with it shortened by ``focal_margin``
+        (:attr:`law_alpha`). The figures behind these choices are in the README's Results.
         """
         if not self.cfg.focal_online:
             return
@@ -485,7 +487,19 @@ class PoseHomographyController(HomographyController):
     def pose(self, m: Measurement) -> tuple[float, float, float]:
         if self._obs is not None:
             return self._obs
-        return pose_from_homography(m.H, self.alpha * self.focal_scale, self.d)
+        return pose_from_homography(m.H, self.law_alpha, self.d)
+
+    @property
+    def law_alpha(self) -> float:
+        """The focal length (pixels) the posture law reads H with: the estimate in use
+        (``focal_scale`` times the configured one) shortened by ``focal_margin``.
+
+        The law is stable with a focal length shorter than the true one and not with a longer
+        one (:meth:`_update_focal`), and the estimate's noise is a few per cent either way;
+        the margin keeps the value in use on the stable side of that noise, for a correct
+        calibration too.
+        """
+        return self.alpha * self.focal_scale * (1.0 - self.cfg.focal_margin)
 
     def polar(self, m: Measurement) -> tuple[float, float, dict]:
         """(v, w) of the posture law at the observed pose, forward or reversing.
