@@ -42,7 +42,7 @@
       focal_online: true  # posture law: estimate the focal length from H (a bad calibration)
       focal_prior: 0.05  # weight of the configured focal length in that estimate
       focal_band: 0.15  # use the estimate once it is more than this fraction off the configured one (noise reads 3-7 %)
-      focal_margin: 0.06  # posture law: read H with the focal length in use shortened by this fraction (the stable side of its noise)
+      focal_margin: 0.06  # posture law: shorten an estimated focal length in use by its distance from the configured one, at most this fraction
       scale_online: false  # estimate d_pi / n_z from the commanded motion (core/scale.py); d_over_nz is its prior
       converge_pose_m: 0.02  # m: verdict, posture law: inside this distance (observed pose) for 5 converge_hold_s, or half of it for one
       converge_phi_deg: 0.5  # deg: verdict, posture law: and inside this heading (the same two tiers)

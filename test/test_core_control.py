@@ -266,15 +266,22 @@ def test_focal_estimate_is_used_on_the_safe_side():
 
 
 def test_focal_margin_reads_h_with_a_shorter_focal_length():
-    """The posture law reads H with the focal length in use shortened by ``focal_margin``;
-    the estimate itself (``focal_scale``) is not shortened."""
+    """The posture law reads H with an estimated focal length shortened by its distance from
+    the configured one, at most ``focal_margin``; the configured one as it is. The estimate
+    itself (``focal_scale``) is not shortened."""
     from twoview_servo_ros.core.controllers import PoseHomographyController
     c = PoseHomographyController(ControllerConfig(focal_margin=0.1), A)
-    assert c.focal_scale == 1.0 and c.law_alpha == pytest.approx(0.9 * A)
-    assert PoseHomographyController(ControllerConfig(focal_margin=0.0), A).law_alpha == A
+    assert c.focal_scale == 1.0 and c.law_alpha == A
+    for s, used in ((0.97, 0.97 * 0.97), (0.8, 0.8 * 0.9), (1.3, 1.3 * 0.9)):
+        c.focal_scale = s
+        assert c.law_alpha == pytest.approx(used * A)
+    c.focal_scale = 0.8
     H = homography(P(-1.0, -6.0, 10.0), np.array([0.0, 0.0, -1.0]), 8.0, A)
     m = Measurement(0.0, h13=H[0, 2], h33=H[2, 2], H=H, h_valid=True)
-    assert c.pose(m) == pytest.approx(pose_from_homography(H, 0.9 * A, c.d))
+    assert c.pose(m) == pytest.approx(pose_from_homography(H, 0.72 * A, c.d))
+    c = PoseHomographyController(ControllerConfig(focal_margin=0.0), A)
+    c.focal_scale = 0.8
+    assert c.law_alpha == pytest.approx(0.8 * A)
     with pytest.raises(ValueError, match='focal_margin'):
         ControllerConfig(focal_margin=0.6)
 

@@ -463,8 +463,7 @@ class PoseHomographyController(HomographyController):
         into every H). So a shorter estimate is used as it is (a correct camera read a little
         short then looks a little long: the harmless side), a longer one only once it is more
         than ``focal_band`` long, and from then on (latched). ``focal_band: 0`` always uses the
-        estimate. Whatever is in use, the law reads H with it shortened by ``focal_margin``
-        (:attr:`law_alpha`). The figures behind these choices are in the README's Results.
+        estimate. An estimate in use is shortened by up to ``focal_margin`` (:attr:`law_alpha`). The figures behind these choices are in the README's Results.
         """
         if not self.cfg.focal_online:
             return
@@ -491,15 +490,19 @@ class PoseHomographyController(HomographyController):
 
     @property
     def law_alpha(self) -> float:
-        """The focal length (pixels) the posture law reads H with: the estimate in use
-        (``focal_scale`` times the configured one) shortened by ``focal_margin``.
+        """The focal length (pixels) the posture law reads H with: the value in use
+        (``focal_scale`` times the configured one), shortened by its distance from the
+        configured one, at most ``focal_margin``.
 
         The law is stable with a focal length shorter than the true one and not with a longer
-        one (:meth:`_update_focal`), and the estimate's noise is a few per cent either way;
-        the margin keeps the value in use on the stable side of that noise, for a correct
-        calibration too.
+        one (:meth:`_update_focal`), and an estimate's noise is a few per cent either way. An
+        estimate that says the calibration is off is used, so its noise lands on the unstable
+        side half the time; the margin keeps it on the stable side. The configured value, or
+        an estimate that agrees with it, is used as it is: a shortened correct focal length
+        slows the end phase and leaves lateral residuals of a few cm (README, Results).
         """
-        return self.alpha * self.focal_scale * (1.0 - self.cfg.focal_margin)
+        s = self.focal_scale
+        return self.alpha * s * (1.0 - min(self.cfg.focal_margin, abs(s - 1.0)))
 
     def polar(self, m: Measurement) -> tuple[float, float, dict]:
         """(v, w) of the posture law at the observed pose, forward or reversing.

@@ -92,8 +92,8 @@ DOCS: dict[str, Doc] = {
     _C + 'focal_prior': Doc('', 'weight of the configured focal length in that estimate'),
     _C + 'focal_band': Doc('', 'use the estimate once it is more than this fraction off the '
                                'configured one (noise reads 3-7 %)'),
-    _C + 'focal_margin': Doc('', 'posture law: read H with the focal length in use shortened '
-                                 'by this fraction (the stable side of its noise)'),
+    _C + 'focal_margin': Doc('', 'posture law: shorten an estimated focal length in use by '
+                                 'its distance from the configured one, at most this fraction'),
     _C + 'scale_online': Doc('', 'estimate d_pi / n_z from the commanded motion '
                                  '(core/scale.py); d_over_nz is its prior'),
     _C + 'converge_pose_m': Doc('m', 'verdict, posture law: inside this distance (observed '
