@@ -463,7 +463,8 @@ class PoseHomographyController(HomographyController):
         into every H). So a shorter estimate is used as it is (a correct camera read a little
         short then looks a little long: the harmless side), a longer one only once it is more
         than ``focal_band`` long, and from then on (latched). ``focal_band: 0`` always uses the
-        estimate. An estimate in use is shortened by up to ``focal_margin`` (:attr:`law_alpha`). The figures behind these choices are in the README's Results.
+        estimate. An estimate in use is shortened by up to ``focal_margin``
+        (:attr:`law_alpha`). The figures behind these choices are in the README's Results.
         """
         if not self.cfg.focal_online:
             return
