@@ -255,7 +255,7 @@ class HomographyController(_Tracker):
         super().__init__((config.k_13, config.k_33), config.blend_s)
         self.cfg = config
         self.alpha = alpha_x
-        self.focal_scale = 1.0  # alpha_true / alpha_x as the law uses it (the paper's: 1)
+        self.focal_scale = 1.0  # alpha_true / alpha_x in use (the paper's: 1); see law_alpha
         self.traj: Optional[HomographyTrajectory] = None
         self.psi = float('nan')
         self.psi_dot = 0.0

@@ -143,10 +143,9 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
                          'n_matches': g.n_matches, 'f_inliers': g.f_inliers,
                          'h_inliers': g.h_inliers, 'parallax_px': g.parallax_px,
                          'h_residual_px': g.h_residual_px,
-                         'focal_scale': s.get('focal_scale', math.nan),
                          **{key: s.get(key, math.nan) for key in
                             ('e_cx', 'e_tx', 'e_cx_d', 'e_tx_d', 'h13', 'h33', 'h13_d',
-                             'h33_d')}})
+                             'h33_d', 'focal_scale')}})
             if s['end_reason']:  # converged, or no valid model for give_up_s (the servo's)
                 reason = s['end_reason']
                 break
