@@ -18,7 +18,7 @@ from twoview_servo_ros.tools.bench import ros as bench_ros  # noqa: E402
 
 DOMAIN_ID = 187
 LOAD_DOMAIN_ID = 160  # the short load benchmark (`bench --load`)
-STAGES = ('image_conversion', 'detect_describe', 'match', 'F', 'H', 'controller',
+STAGES = ('image_conversion', 'detect_describe', 'track', 'match', 'F', 'H', 'controller',
           'message_encoding')
 
 
@@ -75,9 +75,12 @@ def test_vision_figures(result):
     for s in STAGES:
         assert non_negative(result['stages_ms'][s]), s
         assert non_negative(result['baseline_stages_ms'][s]), s
-    # detection, matching and the robust fits run on every frame: they take time
-    for s in ('detect_describe', 'match', 'F', 'H', 'controller'):
+    # matching (a detection or the tracking of the last frame's matches) and the robust fits
+    # run on every frame: they take time
+    for s in ('match', 'F', 'H', 'controller'):
         assert positive(result['stages_ms'][s]), s
+    assert positive(result['stages_ms']['detect_describe'] + result['stages_ms']['track'])
+    assert positive(result['baseline_stages_ms']['detect_describe'])
     assert sum(result['stages_ms'].values()) <= 1.5 * result['per_frame_ms']['p99'] + 1.0
 
 

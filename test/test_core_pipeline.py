@@ -39,9 +39,10 @@ def test_hooks_hear_every_stage_and_the_inner_ones_fit_inside():
     heard.clear()
     pipe.start()
     r = pipe.step(np.roll(target, 3, axis=1), 0.0)
-    assert set(heard) == set(timing.STAGES), heard
+    # a first frame is detected and matched; the next one is tracked from it
+    assert set(heard) == set(timing.STAGES) - {'track'}, heard
     for inner, outer in timing.STAGES.items():
-        if outer:
+        if outer and inner in heard:
             assert heard[inner] <= heard[outer] + 1e-6, (inner, outer, heard)
     assert set(r.timing_ms) == {s for s, outer in timing.STAGES.items() if not outer}
     own = timing.own_times(heard)
@@ -49,6 +50,13 @@ def test_hooks_hear_every_stage_and_the_inner_ones_fit_inside():
                                          - heard['detect_describe'])
     assert own['estimate'] == pytest.approx(heard['estimate'] - heard['F'] - heard['H'])
     assert own['control'] == heard['control'] and own['F'] == heard['F']
+    heard.clear()
+    r2 = pipe.step(np.roll(target, 4, axis=1), 0.1)
+    assert r2.matches is not None and r2.matches.tracked
+    assert set(heard) == set(timing.STAGES) - {'detect_describe'}, heard
+    assert heard['track'] <= heard['match'] + 1e-6
+    assert timing.own_times(heard)['match'] == pytest.approx(
+        heard['match'] - heard['image_conversion'] - heard['track'])
     assert r.matches is not None and len(r.matches) > 0
 
 

@@ -76,9 +76,10 @@ def test_matches_agree_with_the_known_warp(target: np.ndarray, detector: str,
 def test_deterministic_and_colour_orders_agree(target: np.ndarray) -> None:
     Hm = warp_homography()
     cur = cv2.warpPerspective(target, Hm, (W, H))
-    fm = FeatureMatcher()
+    fm, fm1 = FeatureMatcher(), FeatureMatcher()
     fm.set_target(target)
-    a, b = fm.match(cur), fm.match(cur)
+    fm1.set_target(target)
+    a, b = fm.match(cur), fm1.match(cur)
     assert np.array_equal(a.current_px, b.current_px) and np.array_equal(a.score, b.score)
     fm2 = FeatureMatcher()
     fm2.set_target(target[:, :, ::-1].copy(), rgb=False)
@@ -157,6 +158,10 @@ def test_to_grey_variants() -> None:
     ({'mono': 'red'}, "mono must be one of .* got 'red'"),
     ({'orb_scale_factor': 1.0}, 'orb_scale_factor'),
     ({'sift_contrast_threshold': 0.0}, 'sift_contrast_threshold'),
+    ({'track_frames': -1}, 'track_frames must be an integer >= 0, got -1'),
+    ({'track_frames': 2.5}, 'track_frames'),
+    ({'track_min_fraction': 1.5}, r'track_min_fraction must be in \[0, 1\], got 1.5'),
+    ({'track_min_fraction': float('nan')}, 'track_min_fraction'),
     ({'n_features': 5, 'min_target_features': 8}, r'min_target_features \(8\) exceeds'),
 ])
 def test_config_validation(kwargs: dict, match: str) -> None:
@@ -192,3 +197,84 @@ def test_array_matcher_equals_opencv_bfmatcher(target: np.ndarray, detector: str
             ref.add((tuple(pts[p[0].queryIdx]), tuple(tpts[p[0].trainIdx])))
     ours = {(tuple(c), tuple(t)) for c, t in zip(m.current_px, m.target_px)}
     assert len(ref) >= 30 and ours == ref
+
+
+# -- tracking: the matches carried from frame to frame by optical flow
+
+def motion(k: int) -> np.ndarray:
+    """Frame k of a smooth motion of the current view: 1.5 px and 0.3 deg a frame."""
+    return warp_homography(angle_deg=8.0 + 0.3 * k, tx=15.0 + 1.5 * k, ty=-8.0 + 0.5 * k,
+                           scale=1.0 - 0.004 * k)
+
+
+def sequence(target: np.ndarray, n: int) -> list[np.ndarray]:
+    return [cv2.warpPerspective(target, motion(k), (W, H)) for k in range(n)]
+
+
+def test_tracked_matches_follow_the_known_motion(target: np.ndarray) -> None:
+    """Between detections the current points move with the image, and each stays paired with
+    its target point: a wrong pairing or a stale point is pixels off the known warp."""
+    frames = sequence(target, 8)
+    fm = FeatureMatcher(MatcherConfig(track_frames=10))
+    fm.set_target(target)
+    first = fm.match(frames[0])
+    assert not first.tracked and len(first) >= 30
+    for k, f in enumerate(frames[1:], 1):
+        m = fm.match(f)
+        assert m.tracked, k
+        assert len(m) >= 0.8 * len(first) and m.n_current_features == len(m)
+        err = np.linalg.norm(transfer(motion(k), m.target_px) - m.current_px, axis=1)
+        assert np.median(err) < 0.5 and np.mean(err < 3.0) >= 0.9, (k, np.median(err))
+        # the points did move: the last frame's would be off by the motion of a frame
+        stale = np.linalg.norm(transfer(motion(k - 1), m.target_px) - m.current_px, axis=1)
+        assert np.median(stale) > 1.0
+        assert m.score.dtype == np.float32 and np.all(np.diff(m.score) >= 0)
+
+
+def test_detection_every_track_frames_and_when_tracks_are_lost(target: np.ndarray) -> None:
+    frames = sequence(target, 9)
+    fm = FeatureMatcher(MatcherConfig(track_frames=3))
+    fm.set_target(target)
+    assert [fm.match(f).tracked for f in frames] == [False, True, True, True] * 2 + [False]
+    # a view of another scene: the flow's forward-backward check drops the tracks, and the
+    # frame is detected and matched afresh (few or no matches), not carried
+    other = fm.match(textured(7))
+    assert not other.tracked
+    # a new target, a reset or a new image size starts with a detection too
+    fm.match(frames[0])
+    assert fm.match(frames[1]).tracked
+    fm.set_target(target)
+    assert not fm.match(frames[2]).tracked
+    fm.reset_tracking()
+    assert not fm.match(frames[3]).tracked
+    small = cv2.resize(frames[4], (W // 2, H // 2))
+    assert not fm.match(small).tracked
+
+
+def test_tracking_off_detects_every_frame(target: np.ndarray) -> None:
+    frames = sequence(target, 3)
+    fm = FeatureMatcher(MatcherConfig(track_frames=0))
+    fm.set_target(target)
+    fresh = FeatureMatcher(MatcherConfig(track_frames=0))
+    fresh.set_target(target)
+    for f in frames:
+        m = fm.match(f)
+        fresh.reset_tracking()
+        ref = fresh.match(f)
+        assert not m.tracked and np.array_equal(m.current_px, ref.current_px)
+
+
+def test_tracking_min_fraction_forces_a_detection(target: np.ndarray) -> None:
+    """Half of the view covered between two frames: fewer than track_min_fraction of the
+    tracks survive, so the frame is detected; with the fraction 0 the survivors are used."""
+    frames = sequence(target, 2)
+    covered = frames[1].copy()
+    covered[:, : W * 2 // 3] = 128
+    for frac, tracked in ((0.5, False), (0.0, True)):
+        fm = FeatureMatcher(MatcherConfig(track_frames=10, track_min_fraction=frac))
+        fm.set_target(target)
+        n0 = len(fm.match(frames[0]))
+        m = fm.match(covered)
+        assert m.tracked == tracked, frac
+        if tracked:
+            assert 8 <= len(m) < 0.5 * n0

@@ -259,6 +259,33 @@ def test_matcher_keeps_only_the_newest_frame(ctx):
         teardown(ex, matcher, probe.node)
 
 
+def test_matcher_tracks_a_sequence_and_detects_when_time_goes_back(ctx, tmp_path):
+    """Frames in stamp order are tracked from the last detection; a frame older than the
+    last one (a bag played again) is not the same sequence, so it is detected afresh."""
+    tgt, cur = plane_pair()
+    path = tmp_path / 'target.png'
+    cv2.imwrite(str(path), cv2.cvtColor(tgt, cv2.COLOR_RGB2BGR))
+    matcher = MatcherNode(context=ctx, parameter_overrides=[
+        Parameter('target_image_path', value=str(path))])
+    probe = Probe(ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(matcher)
+    ex.add_node(probe.node)
+    try:
+        assert spin_until(ex, lambda: probe.image_pub.get_subscription_count() > 0, 5.0)
+        tracked = []
+        for k, t in enumerate((10.0, 10.1, 10.2, 5.0, 5.1)):
+            msg = probe.image(np.roll(cur, 2 * k, axis=1))
+            msg.header.stamp = conv.sec_to_stamp(t)
+            probe.image_pub.publish(msg)
+            assert spin_until(ex, lambda: len(probe.got['matches']) == k + 1, 5.0), k
+            tracked.append(matcher.diag.counters.get('tracked_images', 0))
+        assert tracked == [0, 1, 2, 2, 3], tracked
+        assert probe.got['matches'][-1].width > 30
+    finally:
+        teardown(ex, matcher, probe.node)
+
+
 def test_target_from_file_and_capture_service(ctx, tmp_path):
     from std_srvs.srv import Trigger
     tgt, cur = plane_pair()

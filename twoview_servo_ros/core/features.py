@@ -1,9 +1,19 @@
 """Feature detection and matching between the current and the target image.
 
 The target's keypoints and descriptors are computed once (``FeatureMatcher.set_target``);
-each ``match`` detects in the current image only and matches it against them: brute force,
-k = 2 nearest neighbours, Lowe's ratio test and an optional mutual (cross) check. Hamming
-distance for binary descriptors (ORB, BRISK, AKAZE), L2 for float ones (SIFT, KAZE).
+a *detection* finds features in the current image and matches them against the target's:
+brute force, k = 2 nearest neighbours, Lowe's ratio test and an optional mutual (cross)
+check. Hamming distance for binary descriptors (ORB, BRISK, AKAZE), L2 for float ones (SIFT,
+KAZE).
+
+Between detections the matched points are *tracked*: pyramidal Lucas-Kanade optical flow
+finds each match's current point again in this frame, from its place in the detection frame
+(started where it was in the last frame, so errors do not add up from frame to frame), and
+the target point stays as it was. A track is dropped when the flow fails, leaves the image
+or does not come back to where it started (forward-backward check). The next detection comes after
+``track_frames`` tracked frames, or sooner when fewer than ``track_min_fraction`` of the
+detection's matches are left, when the image size changes, or after ``reset_tracking``.
+Tracking costs a few milliseconds where SIFT's detection costs 80-200 ms on a 640x480 frame.
 
 Pixel coordinates are OpenCV's (x right, y down, the centre of the top-left pixel at (0, 0));
 callers centre them at the principal point. Pure numpy/OpenCV: no rclpy here.
@@ -31,6 +41,15 @@ _FACTORIES = {
 }
 _MONO = ('luma', 'green', 'mean')
 
+# Lucas-Kanade settings of the tracker (OpenCV's tutorial values, which hold the rendered
+# runs' frame-to-frame motion of up to ~30 px at 640x480), and the forward-backward check:
+# a track whose backward flow ends farther than _FB_PX from its start is dropped.
+_LK = dict(winSize=(21, 21), maxLevel=3,
+           criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01))
+_FB_PX = 1.0
+# a tracked set smaller than this (the 8 of the eight-point F) forces a detection
+_MIN_TRACKED = 8
+
 
 def available_detectors() -> tuple[str, ...]:
     """Return the detector names this OpenCV build offers, e.g. ``('orb', 'sift')``."""
@@ -52,6 +71,10 @@ class MatcherConfig:
     - ``mono``: colour to grey: ``'luma'`` (ITU-R 601 weights), ``'green'`` or ``'mean'``.
     - ``orb_*``: ORB pyramid (``scale_factor``, ``n_levels``) and FAST threshold;
       ``sift_contrast_threshold``: SIFT's contrast threshold.
+    - ``track_frames``: frames a detection's matches are tracked by optical flow before the
+      next detection; 0 detects in every frame.
+    - ``track_min_fraction``: detect sooner when fewer than this fraction of the detection's
+      matches are still tracked.
     """
 
     detector: str = 'sift'
@@ -67,6 +90,8 @@ class MatcherConfig:
     orb_n_levels: int = 3  # measured by `twoview-servo bench`: better epipoles than 8
     orb_fast_threshold: int = 20
     sift_contrast_threshold: float = 0.04
+    track_frames: int = 10
+    track_min_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         avail = available_detectors()
@@ -74,7 +99,8 @@ class MatcherConfig:
             raise ValueError(f'detector must be one of {avail} (this OpenCV '
                              f'{cv2.__version__}), got {self.detector!r}')
         ints = {'n_features': 1, 'max_matches': 0, 'grid_rows': 1, 'grid_cols': 1,
-                'min_target_features': 2, 'orb_n_levels': 1, 'orb_fast_threshold': 1}
+                'min_target_features': 2, 'orb_n_levels': 1, 'orb_fast_threshold': 1,
+                'track_frames': 0}
         for name, lo in ints.items():
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
@@ -92,6 +118,11 @@ class MatcherConfig:
                 and 0.0 < self.sift_contrast_threshold < 1.0):
             raise ValueError('sift_contrast_threshold must be in (0, 1), '
                              f'got {self.sift_contrast_threshold!r}')
+        if not (isinstance(self.track_min_fraction, (int, float))
+                and not isinstance(self.track_min_fraction, bool)
+                and 0.0 <= self.track_min_fraction <= 1.0):
+            raise ValueError('track_min_fraction must be in [0, 1], '
+                             f'got {self.track_min_fraction!r}')
         if self.min_target_features > self.n_features:
             raise ValueError(f'min_target_features ({self.min_target_features}) exceeds '
                              f'n_features ({self.n_features})')
@@ -121,7 +152,10 @@ class Matches:
     - ``current_px`` (N, 2) float32, ``target_px`` (N, 2) float32: pixel coordinates.
     - ``score`` (N,) float32: Lowe's ratio ``d1 / d2`` in [0, ratio), lower is better; rows
       are sorted by it (ties by distance, then keypoint index).
-    - ``n_current_features``, ``n_target_features``: keypoints with descriptors in each image.
+    - ``n_current_features``, ``n_target_features``: keypoints with descriptors in each image
+      (in a tracked frame: the points tracked into it).
+    - ``tracked``: the current points were carried by optical flow from the last frame (the
+      scores are those of their detection); False: detected and matched in this frame.
     """
 
     current_px: np.ndarray
@@ -129,6 +163,7 @@ class Matches:
     score: np.ndarray
     n_current_features: int
     n_target_features: int
+    tracked: bool = False
 
     def __len__(self) -> int:
         return int(self.score.shape[0])
@@ -186,6 +221,17 @@ class FeatureMatcher:
         self._target_px: np.ndarray | None = None
         self._target_desc: np.ndarray | None = None
         self.target_shape: tuple[int, int] | None = None
+        self.reset_tracking()
+
+    def reset_tracking(self) -> None:
+        """Forget the tracked matches: the next ``match`` detects. Call it when the frames
+        stop being a sequence (a new target, a jump in a replayed bag)."""
+        self._prev_shape: tuple[int, ...] = ()  # the last frame's (grey) shape
+        self._key_grey: np.ndarray | None = None  # the detection frame, grey
+        self._key_px = np.zeros((0, 2), np.float32)  # _trk's points in the detection frame
+        self._trk: Matches | None = None  # the matches of the last frame, to be tracked
+        self._trk_n0 = 0      # matches of the detection the tracks come from
+        self._trk_age = 0     # frames tracked since that detection
 
     def _make_detector(self) -> Any:
         c = self.config
@@ -278,17 +324,70 @@ class FeatureMatcher:
                              f'(detector {self.config.detector!r})')
         self._target_px, self._target_desc = pts, desc
         self.target_shape = tuple(np.asarray(image).shape[:2])
+        self.reset_tracking()
         return n
 
     def match(self, image: np.ndarray, rgb: bool = True) -> Matches:
         """Match the current image, (H, W) mono or (H, W, 3) colour, against the target.
 
-        A current image with too few features gives empty ``Matches`` (a blank view is a
-        runtime event, not an error); an empty array raises ``ValueError``.
+        Tracks the last frame's matches into this one while they last (see the module
+        docstring), else detects and matches. A current image with too few features gives
+        empty ``Matches`` (a blank view is a runtime event, not an error); an empty array
+        raises ``ValueError``.
         """
         if self._target_desc is None or self._target_px is None:
             raise RuntimeError('no target image set: call set_target() first')
-        pts, desc = self.detect(image, rgb)
+        grey = timed(self.hooks, 'image_conversion', to_grey, image, rgb, self.config.mono)
+        m = None
+        if (self.config.track_frames > 0 and self._trk is not None
+                and self._key_grey is not None and self._prev_shape == grey.shape
+                and self._trk_age < self.config.track_frames):
+            m = timed(self.hooks, 'track', self._track, grey)
+        if m is None:
+            m = self._detect_match(grey)
+            self._trk_n0, self._trk_age = len(m), 0
+            # a copy: a mono input image may be the caller's buffer, reused next frame
+            self._key_grey, self._key_px = grey.copy(), m.current_px.copy()
+        else:
+            self._trk_age += 1
+        self._prev_shape = grey.shape
+        self._trk = m if len(m) else None
+        return m
+
+    def _track(self, grey: np.ndarray) -> Matches | None:
+        """The last frame's matches carried into ``grey`` by optical flow, those that pass
+        the checks, in their order; None when too few are left (then a detection runs).
+        (OpenCV's Python binding takes images, not prebuilt pyramids: each call builds both.)
+        """
+        key, last = self._key_grey, self._trk
+        assert key is not None and last is not None
+        p0 = self._key_px.reshape(-1, 1, 2)
+        # from the detection frame, started where the point was in the last frame: the
+        # error of a track does not grow frame by frame (chaining the flow from frame to
+        # frame drifted 0.2 to 0.5 px in 10 frames and left the demo 2.3 cm beside the goal
+        # instead of 1.2 cm)
+        guess = last.current_px.reshape(-1, 1, 2).copy()
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(key, grey, p0, guess,
+                                             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **_LK)
+        p0b, stb, _ = cv2.calcOpticalFlowPyrLK(grey, key, p1, p0.copy(),
+                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **_LK)
+        p1, p0b = p1.reshape(-1, 2), p0b.reshape(-1, 2)
+        h, w = grey.shape[:2]
+        fb = np.linalg.norm(p0b - p0.reshape(-1, 2), axis=1)
+        keep = ((st.ravel() == 1) & (stb.ravel() == 1) & np.isfinite(fb) & (fb < _FB_PX)
+                & (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0)
+                & (p1[:, 1] <= h - 1))
+        n = int(keep.sum())
+        if n < max(_MIN_TRACKED, math.ceil(self.config.track_min_fraction * self._trk_n0)):
+            return None
+        self._key_px = self._key_px[keep]
+        return Matches(p1[keep].astype(np.float32), last.target_px[keep],
+                       last.score[keep], n, last.n_target_features, tracked=True)
+
+    def _detect_match(self, grey: np.ndarray) -> Matches:
+        """Detect in ``grey`` and match against the target (ratio test, cross check)."""
+        assert self._target_desc is not None and self._target_px is not None
+        pts, desc = timed(self.hooks, 'detect_describe', self._detect_grey, grey)
         n_cur, n_tgt = int(pts.shape[0]), self.n_target_features
         if desc is None or n_cur == 0:
             return Matches.empty(n_cur, n_tgt)

@@ -52,6 +52,7 @@ RANGES: dict[str, tuple[float, float]] = {
     'matcher.orb_scale_factor': (1.01, 4.0), 'matcher.orb_n_levels': (1, 32),
     'matcher.orb_fast_threshold': (1, 255),
     'matcher.sift_contrast_threshold': (1e-4, 0.99),
+    'matcher.track_frames': (0, 100000), 'matcher.track_min_fraction': (0.0, 1.0),
 }
 
 

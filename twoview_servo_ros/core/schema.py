@@ -157,6 +157,10 @@ DOCS: dict[str, Doc] = {
     _M + 'orb_n_levels': Doc('', 'ORB pyramid levels (3: better near epipoles, the bench)'),
     _M + 'orb_fast_threshold': Doc('', "ORB's FAST threshold"),
     _M + 'sift_contrast_threshold': Doc('', "SIFT's contrast threshold"),
+    _M + 'track_frames': Doc('', "frames a detection's matches are carried by optical flow "
+                                 'before the next detection (0: detect in every frame)'),
+    _M + 'track_min_fraction': Doc('', "detect sooner when fewer than this fraction of the "
+                                       "detection's matches are still tracked"),
 }
 
 

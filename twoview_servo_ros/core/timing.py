@@ -16,6 +16,7 @@ STAGES = {
     'match': '', 'wire': '', 'estimate': '', 'control': '',
     'image_conversion': 'match',   # FeatureMatcher: the grey conversion
     'detect_describe': 'match',    # FeatureMatcher: keypoints and descriptors
+    'track': 'match',              # FeatureMatcher: optical flow of the last frame's matches
     'F': 'estimate', 'H': 'estimate',  # TwoViewEstimator: the robust fits alone
 }
 

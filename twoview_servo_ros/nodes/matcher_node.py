@@ -178,7 +178,12 @@ class MatcherNode(Node):
         if dec is None:
             return
         img, rgb = dec
-        self.last_image = (img, rgb, conv.stamp_to_sec(header.stamp))
+        stamp = conv.stamp_to_sec(header.stamp)
+        if self.last_image is not None and stamp < self.last_image[2]:
+            # time went back (a bag replayed again, a camera restarted): not one sequence,
+            # so the next match detects instead of tracking from an unrelated frame
+            self.matcher.reset_tracking()
+        self.last_image = (img, rgb, stamp)
         self.diag.count('images')
         if not self.matcher.has_target:
             self.diag.count('images_without_target')
@@ -196,6 +201,8 @@ class MatcherNode(Node):
                                     throttle_duration_sec=LOG_THROTTLE_S)
             return
         self.diag.set_value('last_matches', len(m))
+        if m.tracked:
+            self.diag.count('tracked_images')
         self.pub.publish(conv.matches_to_msg(header, m.current_px, m.target_px, m.score))
 
 

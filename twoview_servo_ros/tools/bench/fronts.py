@@ -37,7 +37,7 @@ from .accuracy import accuracy_summary, fit_plane, frame_errors
 from .common import CAMERA_HZ, Codec, Log, stats
 
 # the stages of stages_ms, each without the stages inside it (Timer.exclusive)
-STAGES = ('image_conversion', 'detect_describe', 'match', 'F', 'H', 'estimate_other',
+STAGES = ('image_conversion', 'detect_describe', 'track', 'match', 'F', 'H', 'estimate_other',
           'controller', 'message_encoding')
 
 
@@ -60,7 +60,8 @@ class Timer:
         without the robust fits; ``message_encoding``: the pipeline's wire."""
         own = own_times(self.ms)
         return {'image_conversion': self.ms.get('decode', 0.0) + own['image_conversion'],
-                'detect_describe': own['detect_describe'], 'match': own['match'],
+                'detect_describe': own['detect_describe'], 'track': own['track'],
+                'match': own['match'],
                 'F': own['F'], 'H': own['H'], 'estimate_other': own['estimate'],
                 'controller': own['control'], 'message_encoding': own['wire']}
 
