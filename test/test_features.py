@@ -240,6 +240,14 @@ def test_detection_every_track_frames_and_when_tracks_are_lost(target: np.ndarra
     # frame is detected and matched afresh (few or no matches), not carried
     other = fm.match(textured(7))
     assert not other.tracked
+    # a jump of 75 px, beyond what the flow follows: the forward flow still reports most
+    # points found (wrongly), the backward flow does not bring them home, and the frame is
+    # detected: its matches fit the known warp
+    fm.match(frames[0])
+    jump = warp_homography(8.0, 90.0, -8.0)
+    m = fm.match(cv2.warpPerspective(target, jump, (W, H)))
+    assert not m.tracked and len(m) >= 30
+    assert np.median(np.linalg.norm(transfer(jump, m.target_px) - m.current_px, axis=1)) < 1.5
     # a new target, a reset or a new image size starts with a detection too
     fm.match(frames[0])
     assert fm.match(frames[1]).tracked

@@ -29,7 +29,7 @@ from ..core.outcome import EXIT_NOT_CONVERGED, EXIT_OK, EXIT_RUNTIME
 
 ROOT = Path(__file__).resolve().parents[2]
 TESTS = ('test/test_core_models.py', 'test/test_core_estimation.py',
-         'test/test_core_control.py')
+         'test/test_core_control.py', 'test/test_features.py')
 # the long synthetic loops (noise, focal and principal-point errors, other scenes) and the
 # 300-example fuzz test are left out, so a pass takes minutes; the noise-free loops from the
 # four paper starts, the posture-law and the property tests stay (``--keyword ''``: all)
@@ -77,6 +77,14 @@ MUTANTS: tuple[Mutant, ...] = (
            'return Pose2D(x - math.sin(mid) * chord',
            'return Pose2D(x + math.sin(mid) * chord',
            'the unicycle moves x the wrong way (eq. 2: dx = -sin(phi) v)'),
+    Mutant('track_stale_points', 'core/features.py',
+           'return Matches(p1[keep].astype(np.float32), last.target_px[keep],',
+           'return Matches(last.current_px[keep], last.target_px[keep],',
+           'tracked frames repeat the last points: the matches stop following the image'),
+    Mutant('track_no_forward_backward', 'core/features.py',
+           '& np.isfinite(fb) & (fb < _FB_PX)',
+           '& np.isfinite(fb)',
+           'tracks that the backward flow does not confirm are kept (a new view is "tracked")'),
 )
 
 _FAILED = re.compile(r'^(?:FAILED|ERROR) (\S+)', re.M)
