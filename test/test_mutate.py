@@ -13,7 +13,11 @@ def test_the_issue_s_mutants_are_there():
     names = {m.name for m in mutate.MUTANTS}
     assert {'epipole_sign_estimated', 'gain_sign_k_c', 'accel_limit_ignored'} <= names
     assert all(m.path.startswith('core/') for m in mutate.MUTANTS)
-    assert all(t.startswith('test/test_core_') for t in mutate.TESTS)
+    # the fast core tests: none of them needs ROS or the simulator
+    root = PKG.parent
+    for t in mutate.TESTS:
+        text = (root / t).read_text()
+        assert 'rclpy' not in text and 'pybullet' not in text and '.sim' not in text, t
 
 
 @pytest.mark.parametrize('m', mutate.MUTANTS, ids=lambda m: m.name)
