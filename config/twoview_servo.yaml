@@ -87,7 +87,7 @@
       orb_n_levels: 3  # ORB pyramid levels (3: better near epipoles, the bench)
       orb_fast_threshold: 20  # ORB's FAST threshold
       sift_contrast_threshold: 0.04  # SIFT's contrast threshold
-      track_frames: 10  # frames a detection's matches are carried by optical flow before the next detection (0: detect in every frame)
+      track_frames: 3  # frames a detection's matches are carried by optical flow before the next detection (0: detect in every frame)
       track_min_fraction: 0.5  # detect sooner when fewer than this fraction of the detection's matches are still tracked
 
 # Per-node settings (the nodes of twoview_servo_ros.nodes). A node section beats a plain

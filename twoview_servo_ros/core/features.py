@@ -90,7 +90,11 @@ class MatcherConfig:
     orb_n_levels: int = 3  # measured by `twoview-servo bench`: better epipoles than 8
     orb_fast_threshold: int = 20
     sift_contrast_threshold: float = 0.04
-    track_frames: int = 10
+    # 3, not 10: a tracked set's error lasts until the next detection, and errors that last
+    # 1 s pass the controller's low-pass of the acceleration limits where frame-to-frame
+    # noise does not (with 10, 4 of 34 rendered sweep starts failed; with 3 those 4 ended
+    # within 1.1 cm)
+    track_frames: int = 3
     track_min_fraction: float = 0.5
 
     def __post_init__(self) -> None:
