@@ -10,9 +10,10 @@ Between detections the matched points are *tracked*: pyramidal Lucas-Kanade opti
 finds each match's current point again in this frame, from its place in the detection frame
 (started where it was in the last frame, so errors do not add up from frame to frame), and
 the target point stays as it was. A track is dropped when the flow fails, leaves the image
-or does not come back to where it started (forward-backward check). The next detection comes after
-``track_frames`` tracked frames, or sooner when fewer than ``track_min_fraction`` of the
-detection's matches are left, when the image size changes, or after ``reset_tracking``.
+or does not come back to where it started (forward-backward check). The next detection
+comes after ``track_frames`` tracked frames, or sooner when fewer than
+``track_min_fraction`` of the detection's matches are left, when the image size changes, or
+after ``reset_tracking``.
 Tracking costs a few milliseconds where SIFT's detection costs 80-200 ms on a 640x480 frame.
 
 Pixel coordinates are OpenCV's (x right, y down, the centre of the top-left pixel at (0, 0));
@@ -41,9 +42,9 @@ _FACTORIES = {
 }
 _MONO = ('luma', 'green', 'mean')
 
-# Lucas-Kanade settings of the tracker (OpenCV's tutorial values, which hold the rendered
-# runs' frame-to-frame motion of up to ~30 px at 640x480), and the forward-backward check:
-# a track whose backward flow ends farther than _FB_PX from its start is dropped.
+# Lucas-Kanade settings of the tracker (OpenCV's tutorial values; a 75 px jump between two
+# frames is beyond them, test_features), and the forward-backward check: a track whose
+# backward flow ends farther than _FB_PX from its start is dropped.
 _LK = dict(winSize=(21, 21), maxLevel=3,
            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01))
 _FB_PX = 1.0
@@ -158,8 +159,8 @@ class Matches:
       are sorted by it (ties by distance, then keypoint index).
     - ``n_current_features``, ``n_target_features``: keypoints with descriptors in each image
       (in a tracked frame: the points tracked into it).
-    - ``tracked``: the current points were carried by optical flow from the last frame (the
-      scores are those of their detection); False: detected and matched in this frame.
+    - ``tracked``: the current points were found by optical flow from the last detection
+      (the scores are those of that detection); False: detected and matched in this frame.
     """
 
     current_px: np.ndarray
