@@ -236,13 +236,27 @@ def test_stamped_cmd_vel_carries_the_image_stamp(ctx):
         teardown(ex, controller, probe)
 
 
-def test_matcher_keeps_only_the_newest_frame(ctx):
-    """Drop-oldest: a burst of frames while the matcher is busy leaves only the last one."""
-    matcher = MatcherNode(context=ctx)
+def matcher_with_probe(ctx, overrides=()):
+    """A matcher node and a probe on one executor."""
+    matcher = MatcherNode(context=ctx, parameter_overrides=list(overrides))
     probe = Probe(ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(matcher)
     ex.add_node(probe.node)
+    return ex, matcher, probe
+
+
+def target_file(tmp_path):
+    """The plane pair's target written as a PNG: (its path, the current image)."""
+    tgt, cur = plane_pair()
+    path = tmp_path / 'target.png'
+    cv2.imwrite(str(path), cv2.cvtColor(tgt, cv2.COLOR_RGB2BGR))
+    return path, cur
+
+
+def test_matcher_keeps_only_the_newest_frame(ctx):
+    """Drop-oldest: a burst of frames while the matcher is busy leaves only the last one."""
+    ex, matcher, probe = matcher_with_probe(ctx)
     try:
         assert spin_until(ex, lambda: probe.image_pub.get_subscription_count() > 0, 5.0)
         stamps = []
@@ -262,15 +276,8 @@ def test_matcher_keeps_only_the_newest_frame(ctx):
 def test_matcher_tracks_a_sequence_and_detects_when_time_goes_back(ctx, tmp_path):
     """Frames in stamp order are tracked from the last detection; a frame older than the
     last one (a bag played again) is not the same sequence, so it is detected afresh."""
-    tgt, cur = plane_pair()
-    path = tmp_path / 'target.png'
-    cv2.imwrite(str(path), cv2.cvtColor(tgt, cv2.COLOR_RGB2BGR))
-    matcher = MatcherNode(context=ctx, parameter_overrides=[
-        Parameter('target_image_path', value=str(path))])
-    probe = Probe(ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(matcher)
-    ex.add_node(probe.node)
+    path, cur = target_file(tmp_path)
+    ex, matcher, probe = matcher_with_probe(ctx, [Parameter('target_image_path', value=str(path))])
     try:
         assert spin_until(ex, lambda: probe.image_pub.get_subscription_count() > 0, 5.0)
         tracked = []
@@ -288,16 +295,9 @@ def test_matcher_tracks_a_sequence_and_detects_when_time_goes_back(ctx, tmp_path
 
 def test_target_from_file_and_capture_service(ctx, tmp_path):
     from std_srvs.srv import Trigger
-    tgt, cur = plane_pair()
-    path = tmp_path / 'target.png'
-    cv2.imwrite(str(path), cv2.cvtColor(tgt, cv2.COLOR_RGB2BGR))
-    matcher = MatcherNode(context=ctx, parameter_overrides=[
-        Parameter('target_image_path', value=str(path))])
-    probe = Probe(ctx)
+    path, cur = target_file(tmp_path)
+    ex, matcher, probe = matcher_with_probe(ctx, [Parameter('target_image_path', value=str(path))])
     cli = probe.node.create_client(Trigger, 'capture_target')
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(matcher)
-    ex.add_node(probe.node)
     try:
         assert matcher.matcher.has_target
         assert matcher.diag.values['target_source'].startswith('file')
