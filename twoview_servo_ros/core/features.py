@@ -123,11 +123,6 @@ class MatcherConfig:
                 and 0.0 < self.sift_contrast_threshold < 1.0):
             raise ValueError('sift_contrast_threshold must be in (0, 1), '
                              f'got {self.sift_contrast_threshold!r}')
-        if not (isinstance(self.track_min_fraction, (int, float))
-                and not isinstance(self.track_min_fraction, bool)
-                and 0.0 <= self.track_min_fraction <= 1.0):
-            raise ValueError('track_min_fraction must be in [0, 1], '
-                             f'got {self.track_min_fraction!r}')
         if self.min_target_features > self.n_features:
             raise ValueError(f'min_target_features ({self.min_target_features}) exceeds '
                              f'n_features ({self.n_features})')
@@ -231,7 +226,6 @@ class FeatureMatcher:
     def reset_tracking(self) -> None:
         """Forget the tracked matches: the next ``match`` detects. Call it when the frames
         stop being a sequence (a new target, a jump in a replayed bag)."""
-        self._prev_shape: tuple[int, ...] = ()  # the last frame's (grey) shape
         self._key_grey: np.ndarray | None = None  # the detection frame, grey
         self._key_px = np.zeros((0, 2), np.float32)  # _trk's points in the detection frame
         self._trk: Matches | None = None  # the matches of the last frame, to be tracked
@@ -345,7 +339,7 @@ class FeatureMatcher:
         grey = timed(self.hooks, 'image_conversion', to_grey, image, rgb, self.config.mono)
         m = None
         if (self.config.track_frames > 0 and self._trk is not None
-                and self._key_grey is not None and self._prev_shape == grey.shape
+                and self._key_grey is not None and self._key_grey.shape == grey.shape
                 and self._trk_age < self.config.track_frames):
             m = timed(self.hooks, 'track', self._track, grey)
         if m is None:
@@ -355,7 +349,6 @@ class FeatureMatcher:
             self._key_grey, self._key_px = grey.copy(), m.current_px.copy()
         else:
             self._trk_age += 1
-        self._prev_shape = grey.shape
         self._trk = m if len(m) else None
         return m
 
