@@ -44,8 +44,8 @@
       focal_band: 0.15  # use the estimate once it is more than this fraction off the configured one (noise reads 3-7 %)
       focal_margin: 0.06  # posture law: shorten an estimated focal length in use by its distance from the configured one, at most this fraction
       scale_online: false  # estimate d_pi / n_z from the commanded motion (core/scale.py); d_over_nz is its prior
-      converge_pose_m: 0.02  # m: verdict, posture law: inside this distance (observed pose) for 5 converge_hold_s, or half of it for one
-      converge_phi_deg: 0.5  # deg: verdict, posture law: and inside this heading (the same two tiers)
+      converge_pose_m: 0.04  # m: verdict, posture law: the farthest it accepts (observed pose), once parked there for 5 converge_hold_s; half of it for 5 converge_hold_s, a quarter for one
+      converge_phi_deg: 1.0  # deg: verdict, posture law: and inside this heading (the same three tiers)
       converge_h13_px: 2.0  # px: verdict, homography_law 'paper': |h13| inside this
       converge_h33: 0.002  # verdict, homography_law 'paper': |h33 - 1| inside this
       converge_hold_s: 2.0  # s: how long the verdict waits inside the inner tier

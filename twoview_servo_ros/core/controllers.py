@@ -90,8 +90,8 @@ class ControllerConfig:
     focal_band: float = 0.15
     focal_margin: float = 0.06
     scale_online: bool = False
-    converge_pose_m: float = 0.02
-    converge_phi_deg: float = 0.5
+    converge_pose_m: float = 0.04
+    converge_phi_deg: float = 1.0
     converge_h13_px: float = 2.0
     converge_h33: float = 0.002
     converge_hold_s: float = 2.0

@@ -96,10 +96,11 @@ DOCS: dict[str, Doc] = {
                                  'its distance from the configured one, at most this fraction'),
     _C + 'scale_online': Doc('', 'estimate d_pi / n_z from the commanded motion '
                                  '(core/scale.py); d_over_nz is its prior'),
-    _C + 'converge_pose_m': Doc('m', 'verdict, posture law: inside this distance (observed '
-                                     'pose) for 5 converge_hold_s, or half of it for one'),
+    _C + 'converge_pose_m': Doc('m', 'verdict, posture law: the farthest it accepts (observed '
+                                     'pose), once parked there for 5 converge_hold_s; half of '
+                                     'it for 5 converge_hold_s, a quarter for one'),
     _C + 'converge_phi_deg': Doc('deg', 'verdict, posture law: and inside this heading (the '
-                                        'same two tiers)'),
+                                        'same three tiers)'),
     _C + 'converge_h13_px': Doc('px', "verdict, homography_law 'paper': |h13| inside this"),
     _C + 'converge_h33': Doc('', "verdict, homography_law 'paper': |h33 - 1| inside this"),
     _C + 'converge_hold_s': Doc('s', 'how long the verdict waits inside the inner tier'),

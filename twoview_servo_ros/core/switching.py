@@ -26,8 +26,17 @@ POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homo
 # from 5 m and more a rendered frame has a few dozen inliers, whose per-frame count jumps by
 # 20 %, so raw counts around (1 + inlier_margin) switched the law every min_dwell_s.
 SUPPORT_SMOOTH_S = 1.0
-# the verdict's tiers: (fraction of the tolerances, multiple of converge_hold_s to stay inside)
-VERDICT_TIERS = ((0.5, 1.0), (1.0, 5.0))
+# The verdict's tiers: (fraction of the tolerances, multiple of converge_hold_s to stay inside,
+# whether the robot must also be at rest). A quarter of them briefly: a run closing in stops
+# there. Half of them for longer: a run hovering in image noise. The whole tolerances only
+# once the law itself has parked the robot: the posture law cannot remove a lateral residual
+# near the goal (it fades the goal's bearing out within pose_e0_m), and the rendered world's
+# pose from H reads such a residual about 1 cm long (README, Limitations), so runs parked
+# 1.5-3 cm beside the goal timed out under the two tiers of half the tolerances and less.
+VERDICT_TIERS = ((0.25, 1.0, False), (0.5, 5.0, False), (1.0, 5.0, True))
+# At rest: the command in force would not cover this fraction of the tolerances over the
+# tier's hold time (for the defaults, 1 mm/s and 0.025 deg/s).
+REST_FRACTION = 0.25
 
 
 @dataclass(frozen=True)
@@ -330,7 +339,7 @@ class SwitchingController:
         other_ok = m.h_valid if delta == EPIPOLAR else m.f_valid
         if other.started and other_ok:
             other.align(tau, m, v, w)
-        self._update_convergence(tau, m)
+        self._update_convergence(tau, m, v, w)
         phase = self._phase(tau, active)
         if self.converged:
             v, w, phase = 0.0, 0.0, 'converged'
@@ -401,18 +410,24 @@ class SwitchingController:
         else:
             self.hom.start(tau, m, T1=0.0, T2=c.horizon_min_s)
 
-    def _update_convergence(self, tau: float, m: Measurement) -> None:
-        """The verdict, in the tiers of ``VERDICT_TIERS``: within half the tolerances for
-        ``converge_hold_s`` (a run still closing in stops there), or within the whole
-        tolerances for 5 times that (a run whose image noise keeps it hovering inside them:
-        the rendered world's pose from H wanders by 1-2 cm). A noise-free run crosses the
-        outer band in a few seconds and stops at the inner one."""
+    def _update_convergence(self, tau: float, m: Measurement, v: float, w: float) -> None:
+        """The verdict, in the tiers of ``VERDICT_TIERS``, on the homography law's own
+        measure (the observed pose, or h13 and h33 for Table 1's law) and the command (v, w)
+        of this step: within a quarter of the tolerances for ``converge_hold_s``, within
+        half of them for 5 times that, or within the whole tolerances for 5 times that while
+        at rest (``REST_FRACTION``). A noise-free run stops at the first tier; no tier needs
+        ground truth."""
+        c = self.cfg
         live = self.delta == HOMOGRAPHY and m.h_valid
-        for i, (scale, holds) in enumerate(VERDICT_TIERS):
-            if live and self.hom.at_goal(tau, m, scale):
+        for i, (scale, holds, rest) in enumerate(VERDICT_TIERS):
+            hold = holds * c.converge_hold_s
+            still = (not rest) or (
+                abs(v) * hold < REST_FRACTION * c.converge_pose_m
+                and abs(math.degrees(w)) * hold < REST_FRACTION * c.converge_phi_deg)
+            if live and still and self.hom.at_goal(tau, m, scale):
                 if self._inside_since[i] is None:
                     self._inside_since[i] = tau
-                if tau - self._inside_since[i] >= holds * self.cfg.converge_hold_s:
+                if tau - self._inside_since[i] >= hold:
                     self.converged = True
             elif not self.converged:
                 self._inside_since[i] = None
