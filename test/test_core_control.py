@@ -483,11 +483,54 @@ def _first_verdict_s(pose, t_end: float = 20.0):
     return None
 
 
-def test_verdict_two_tiers():
-    """Inside half the tolerances (0.8 cm, 0.1 deg) the verdict takes converge_hold_s (2 s);
-    inside the whole ones only (1.5 cm: a run hovering in image noise) it takes 5 times that;
-    outside them (3 cm) it never fires."""
+def test_verdict_tiers():
+    """Inside a quarter of the tolerances (0.8 cm, 0.1 deg) the verdict takes converge_hold_s
+    (2 s); inside half of them only (1.5 cm: a run hovering in image noise) it takes 5 times
+    that. At 3 cm (inside the whole tolerances) it never fires while the law still drives
+    the robot, here at gamma e = 4.5 mm/s: held still, it is not at rest."""
     near, band, out = (_first_verdict_s(P(0.0, z, 0.1)) for z in (-0.008, -0.015, -0.03))
     assert near is not None and 2.0 <= near < 4.0, near
     assert band is not None and 10.0 <= band < 13.0, band
     assert out is None
+
+
+def _park(start, tiers=None, t_end: float = 60.0):
+    """A robot moved by its own commands (unicycle, exact images of the plane, homography law
+    alone): (servo time of the verdict or None, final pose)."""
+    from twoview_servo_ros.core import switching
+    from twoview_servo_ros.core.frames import unicycle_step
+    from twoview_servo_ros.core.switching import PolicyConfig
+    ctrl = SwitchingController(ControllerConfig(), A, PolicyConfig(name='homography'))
+    saved = switching.VERDICT_TIERS
+    if tiers is not None:
+        switching.VERDICT_TIERS = tiers
+    try:
+        pose = start
+        for k in range(int(t_end * 10)):
+            t = 0.1 * k
+            H = homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, A)
+            out = ctrl.step(t, TwoViewGeometry(stamp=t, n_matches=200, e_cx=math.nan,
+                                               e_tx=math.nan, H=H, f_valid=False,
+                                               h_valid=True, f_inliers=0, h_inliers=200))
+            if ctrl.converged:
+                return t, pose
+            pose = unicycle_step(pose, out.v, out.w, 0.1)
+        return None, pose
+    finally:
+        switching.VERDICT_TIERS = saved
+
+
+def test_verdict_fires_for_a_robot_parked_beside_the_goal():
+    """The posture law cannot remove a small lateral residual (it fades the goal's bearing
+    out near the goal): from 3 cm beside and 10 cm before the goal it parks 2.3 cm beside it
+    and stays there. That is inside the tolerances (4 cm) and at rest, so the verdict fires;
+    without the at-rest tier it never does (so rendered runs parked 1.3-3 cm off timed out).
+    Parked 4.6 cm beside the goal, outside the tolerances, it must not fire."""
+    from twoview_servo_ros.core.switching import VERDICT_TIERS
+    t, pose = _park(P(0.03, -0.1, 0.0))
+    assert t is not None and t < 40.0, t
+    assert 0.02 < math.hypot(pose.x, pose.z) < 0.03, pose
+    moving_tiers = tuple(tier for tier in VERDICT_TIERS if not tier[2])
+    assert _park(P(0.03, -0.1, 0.0), tiers=moving_tiers)[0] is None
+    t, pose = _park(P(0.06, -0.1, 0.0))
+    assert t is None and math.hypot(pose.x, pose.z) > 0.04, (t, pose)

@@ -85,6 +85,10 @@ MUTANTS: tuple[Mutant, ...] = (
            '& np.isfinite(fb) & (fb < _FB_PX)',
            '& np.isfinite(fb)',
            'tracks that the backward flow does not confirm are kept (a new view is "tracked")'),
+    Mutant('verdict_rest_ignored', 'core/switching.py',
+           'still = (not rest) or (',
+           'still = True or (',
+           'the verdict accepts the whole tolerances while the law still drives the robot'),
 )
 
 _FAILED = re.compile(r'^(?:FAILED|ERROR) (\S+)', re.M)
