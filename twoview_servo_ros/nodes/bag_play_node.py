@@ -9,7 +9,8 @@ Node parameters:
 ``bag``: the bag directory (or a single .mcap / .db3 file).
 ``rate``: playback speed factor (2.0: twice as fast). ``start_offset_s``: skip the first
   seconds of the bag. ``wait_for_subscribers_s``: wait up to this long until every played
-  topic has a subscriber; ``delay_s``: then wall seconds to wait before playing.
+  topic has a subscriber, then ``READER_SETTLE_S`` for the readers to match; ``delay_s``:
+  then wall seconds to wait before playing.
 ``loop``: start again at the end. ``topics``: play only these (empty: all).
 ``remap``: list of ``from:=to`` topic renames (names with or without the leading slash).
 ``clock``: publish /clock (rosgraph_msgs/Clock) from the bag's time at ``clock_rate_hz``
@@ -42,6 +43,11 @@ from .bag_record_node import message_class
 from .common import declare_with_descriptor, run_node
 
 CLOCK_TOPIC = '/clock'
+# Once every played topic has a subscriber, wait this long before the first message: the
+# publisher matches a reader before the reader has matched the publisher, and a volatile
+# reader drops what arrives in between. 0.2 s lost the first message of two topics on a
+# loaded machine (the bag round-trip test, beside a sweep on both cores).
+READER_SETTLE_S = 1.0
 
 
 def parse_remaps(remaps: list[str]) -> dict[str, str]:
@@ -183,7 +189,7 @@ class BagPlayNode(Node):
         end = time.monotonic() + self.wait_subs_s
         while time.monotonic() < end:
             if all(p.get_subscription_count() > 0 for p in self.pubs.values()):
-                return not self._stop.wait(0.2)  # let the readers' side match as well
+                return not self._stop.wait(READER_SETTLE_S)  # the readers' side must match too
             if self._stop.wait(0.05):
                 return False
         missing = sorted(t for t, p in self.pubs.items() if p.get_subscription_count() == 0)
