@@ -534,3 +534,20 @@ def test_verdict_fires_for_a_robot_parked_beside_the_goal():
     assert _park(P(0.03, -0.1, 0.0), tiers=moving_tiers)[0] is None
     t, pose = _park(P(0.06, -0.1, 0.0))
     assert t is None and math.hypot(pose.x, pose.z) > 0.04, (t, pose)
+
+
+def test_at_rest_does_not_depend_on_the_hold_time():
+    """With ``converge_hold_s: 0`` (no waiting) the at-rest tier still needs the robot at
+    rest: a robot 3 cm before the goal, driven at gamma e = 4.5 mm/s, gets no verdict."""
+    import dataclasses
+
+    from twoview_servo_ros.core.switching import PolicyConfig
+    H = homography(P(0.0, -0.03, 0.1), np.array([0.0, 0.0, -1.0]), 8.0, A)
+    cfg = dataclasses.replace(ControllerConfig(), converge_hold_s=0.0)
+    ctrl = SwitchingController(cfg, A, PolicyConfig(name='homography'))
+    for k in range(100):
+        t = 0.1 * k
+        ctrl.step(t, TwoViewGeometry(stamp=t, n_matches=200, e_cx=math.nan, e_tx=math.nan,
+                                     H=H, f_valid=False, h_valid=True, f_inliers=0,
+                                     h_inliers=200))
+        assert not ctrl.converged, t

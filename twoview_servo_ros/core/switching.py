@@ -34,9 +34,10 @@ SUPPORT_SMOOTH_S = 1.0
 # pose from H reads such a residual about 1 cm long (README, Limitations), so runs parked
 # 1.5-3 cm beside the goal timed out under the two tiers of half the tolerances and less.
 VERDICT_TIERS = ((0.25, 1.0, False), (0.5, 5.0, False), (1.0, 5.0, True))
-# At rest: the command in force would not cover this fraction of the tolerances over the
-# tier's hold time (for the defaults, 1 mm/s and 0.025 deg/s).
+# At rest: the command in force would not cover REST_FRACTION of the tolerances in REST_S
+# (for the default tolerances, 1 mm/s and 0.025 deg/s), whatever converge_hold_s is.
 REST_FRACTION = 0.25
+REST_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -415,15 +416,15 @@ class SwitchingController:
         measure (the observed pose, or h13 and h33 for Table 1's law) and the command (v, w)
         of this step: within a quarter of the tolerances for ``converge_hold_s``, within
         half of them for 5 times that, or within the whole tolerances for 5 times that while
-        at rest (``REST_FRACTION``). A noise-free run stops at the first tier; no tier needs
-        ground truth."""
+        at rest (``REST_FRACTION``, ``REST_S``). A noise-free run stops at the first tier; no
+        tier needs ground truth."""
         c = self.cfg
         live = self.delta == HOMOGRAPHY and m.h_valid
         for i, (scale, holds, rest) in enumerate(VERDICT_TIERS):
             hold = holds * c.converge_hold_s
             still = (not rest) or (
-                abs(v) * hold < REST_FRACTION * c.converge_pose_m
-                and abs(math.degrees(w)) * hold < REST_FRACTION * c.converge_phi_deg)
+                abs(v) * REST_S < REST_FRACTION * c.converge_pose_m
+                and abs(math.degrees(w)) * REST_S < REST_FRACTION * c.converge_phi_deg)
             if live and still and self.hom.at_goal(tau, m, scale):
                 if self._inside_since[i] is None:
                     self._inside_since[i] = tau
