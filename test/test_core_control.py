@@ -467,17 +467,21 @@ def test_inlier_policy_does_not_chatter_on_hovering_counts():
     assert _switches('inliers', counts) == 1
 
 
-def _first_verdict_s(pose, t_end: float = 20.0):
+def _plane_view(t, pose):
+    """The homography alone, exact, of the plane 8 m ahead seen from ``pose`` at time t."""
+    H = homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, A)
+    return TwoViewGeometry(stamp=t, n_matches=200, e_cx=math.nan, e_tx=math.nan, H=H,
+                           f_valid=False, h_valid=True, f_inliers=0, h_inliers=200)
+
+
+def _first_verdict_s(pose, t_end: float = 20.0, config: ControllerConfig = ControllerConfig()):
     """Servo time of the first converged verdict for a robot held still at ``pose`` (the
     images exact, the homography law from the start), None within ``t_end``."""
     from twoview_servo_ros.core.switching import PolicyConfig
-    H = homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, A)
-    ctrl = SwitchingController(ControllerConfig(), A, PolicyConfig(name='homography'))
+    ctrl = SwitchingController(config, A, PolicyConfig(name='homography'))
     for k in range(int(t_end * 10)):
         t = 0.1 * k
-        ctrl.step(t, TwoViewGeometry(stamp=t, n_matches=200, e_cx=math.nan, e_tx=math.nan,
-                                     H=H, f_valid=False, h_valid=True, f_inliers=0,
-                                     h_inliers=200))
+        ctrl.step(t, _plane_view(t, pose))
         if ctrl.converged:
             return t
     return None
@@ -508,10 +512,7 @@ def _park(start, tiers=None, t_end: float = 60.0):
         pose = start
         for k in range(int(t_end * 10)):
             t = 0.1 * k
-            H = homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, A)
-            out = ctrl.step(t, TwoViewGeometry(stamp=t, n_matches=200, e_cx=math.nan,
-                                               e_tx=math.nan, H=H, f_valid=False,
-                                               h_valid=True, f_inliers=0, h_inliers=200))
+            out = ctrl.step(t, _plane_view(t, pose))
             if ctrl.converged:
                 return t, pose
             pose = unicycle_step(pose, out.v, out.w, 0.1)
@@ -540,14 +541,5 @@ def test_at_rest_does_not_depend_on_the_hold_time():
     """With ``converge_hold_s: 0`` (no waiting) the at-rest tier still needs the robot at
     rest: a robot 3 cm before the goal, driven at gamma e = 4.5 mm/s, gets no verdict."""
     import dataclasses
-
-    from twoview_servo_ros.core.switching import PolicyConfig
-    H = homography(P(0.0, -0.03, 0.1), np.array([0.0, 0.0, -1.0]), 8.0, A)
     cfg = dataclasses.replace(ControllerConfig(), converge_hold_s=0.0)
-    ctrl = SwitchingController(cfg, A, PolicyConfig(name='homography'))
-    for k in range(100):
-        t = 0.1 * k
-        ctrl.step(t, TwoViewGeometry(stamp=t, n_matches=200, e_cx=math.nan, e_tx=math.nan,
-                                     H=H, f_valid=False, h_valid=True, f_inliers=0,
-                                     h_inliers=200))
-        assert not ctrl.converged, t
+    assert _first_verdict_s(P(0.0, -0.03, 0.1), t_end=10.0, config=cfg) is None

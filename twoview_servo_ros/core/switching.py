@@ -420,15 +420,13 @@ class SwitchingController:
         tier needs ground truth."""
         c = self.cfg
         live = self.delta == HOMOGRAPHY and m.h_valid
-        for i, (scale, holds, rest) in enumerate(VERDICT_TIERS):
-            hold = holds * c.converge_hold_s
-            still = (not rest) or (
-                abs(v) * REST_S < REST_FRACTION * c.converge_pose_m
-                and abs(math.degrees(w)) * REST_S < REST_FRACTION * c.converge_phi_deg)
-            if live and still and self.hom.at_goal(tau, m, scale):
+        at_rest = (abs(v) * REST_S < REST_FRACTION * c.converge_pose_m
+                   and abs(math.degrees(w)) * REST_S < REST_FRACTION * c.converge_phi_deg)
+        for i, (scale, holds, needs_rest) in enumerate(VERDICT_TIERS):
+            if live and (at_rest or not needs_rest) and self.hom.at_goal(tau, m, scale):
                 if self._inside_since[i] is None:
                     self._inside_since[i] = tau
-                if tau - self._inside_since[i] >= hold:
+                if tau - self._inside_since[i] >= holds * c.converge_hold_s:
                     self.converged = True
             elif not self.converged:
                 self._inside_since[i] = None

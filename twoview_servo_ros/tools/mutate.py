@@ -86,8 +86,8 @@ MUTANTS: tuple[Mutant, ...] = (
            '& np.isfinite(fb)',
            'tracks that the backward flow does not confirm are kept (a new view is "tracked")'),
     Mutant('verdict_rest_ignored', 'core/switching.py',
-           'still = (not rest) or (',
-           'still = True or (',
+           'if live and (at_rest or not needs_rest) and',
+           'if live and (True or not needs_rest) and',
            'the verdict accepts the whole tolerances while the law still drives the robot'),
 )
 
