@@ -197,7 +197,7 @@ def test_sigint_while_driving_ends_with_zero_velocity():
         out = proc.stdout.read()
         assert proc.returncode == 0, f'exit code {proc.returncode}: {out[-2000:]}'
         assert 'Traceback' not in out, out[-2000:]
-        assert len(cmds) > n_before, 'no cmd_vel after SIGINT'
+        assert len(cmds) > n_before, f'no cmd_vel after SIGINT: {out[-2000:]}'
         assert cmds[-1] == (0.0, 0.0), f'last cmd_vel {cmds[-1]} (of {cmds[-5:]})'
     finally:
         if proc.poll() is None:
@@ -206,3 +206,52 @@ def test_sigint_while_driving_ends_with_zero_velocity():
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+ACK_DOMAIN_ID = 164  # the unacknowledged-final-zero test, its own graph
+# A cmd_vel subscriber as its own process: prints 'matched' once it sees the controller.
+_FROZEN_SUBSCRIBER = '''
+import time, rclpy
+from geometry_msgs.msg import Twist
+rclpy.init()
+node = rclpy.create_node('frozen_cmd_vel_reader')
+node.create_subscription(Twist, 'cmd_vel', lambda m: None, 10)
+end = time.monotonic() + 30.0
+while node.count_publishers('cmd_vel') == 0 and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print('matched' if node.count_publishers('cmd_vel') else 'unmatched', flush=True)
+while True:
+    rclpy.spin_once(node, timeout_sec=0.05)
+'''
+
+
+def test_final_zero_waits_for_the_subscribers_ack():
+    """A reliable writer resends a lost sample only while it exists, so the controller must
+    not tear cmd_vel down before its final zero is acknowledged (CI once saw that zero lost).
+    A subscriber process frozen with SIGSTOP cannot ack: the controller waits, says so, and
+    still exits 0 on SIGINT."""
+    import sys
+    from twoview_servo_ros.nodes.controller_node import FINAL_ZERO_ACK_S
+    env = child_env(ACK_DOMAIN_ID)
+    ctrl = subprocess.Popen(graph.command('controller_node', [PARAMS]), env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    reader = subprocess.Popen([sys.executable, '-c', _FROZEN_SUBSCRIBER], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert reader.stdout.readline().strip() == 'matched', 'the reader never saw cmd_vel'
+        time.sleep(1.0)  # both ends of the match: the controller's writer knows the reader
+        reader.send_signal(signal.SIGSTOP)
+        t0 = time.monotonic()
+        ctrl.send_signal(signal.SIGINT)
+        out, _ = ctrl.communicate(timeout=30.0)
+        waited = time.monotonic() - t0
+        assert ctrl.returncode == 0, f'exit code {ctrl.returncode}: {out[-2000:]}'
+        assert 'Traceback' not in out, out[-2000:]
+        assert 'final zero velocity was not acknowledged' in out, out[-2000:]
+        assert waited >= FINAL_ZERO_ACK_S, f'exited {waited:.2f} s after SIGINT'
+    finally:
+        reader.send_signal(signal.SIGCONT)
+        for p in (ctrl, reader):
+            if p.poll() is None:
+                p.kill()
+                p.wait()

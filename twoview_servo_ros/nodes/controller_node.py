@@ -37,6 +37,7 @@ from __future__ import annotations
 from typing import Any, Optional
 
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Float64MultiArray, Header
@@ -51,6 +52,8 @@ from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_de
                      latest_only_qos, run_node, steady_clock, transient_local_qos)
 
 _LIMITS = VelocityLimits()
+# How long the final zero cmd_vel waits, at shutdown, for every subscriber to acknowledge it.
+FINAL_ZERO_ACK_S = 1.0
 
 
 class ControllerNode(Node):
@@ -231,8 +234,15 @@ class ControllerNode(Node):
         self.diag.set_value('delta', self.loop.ctrl.delta)
 
     def destroy_node(self) -> None:
+        # cmd_vel is reliable, but a reliable writer resends a lost sample only while it
+        # exists: destroyed at once, the final zero dropped by a busy socket is never resent
+        # and the base keeps its last velocity. Wait (bounded) for every reader to ack it.
         try:
             self.publish_zero()
+            if not self.cmd_pub.wait_for_all_acked(Duration(seconds=FINAL_ZERO_ACK_S)):
+                self.get_logger().warn(
+                    f'the final zero velocity was not acknowledged by every cmd_vel '
+                    f'subscriber within {FINAL_ZERO_ACK_S:g} s')
         except Exception as exc:  # the context may already be gone
             self.get_logger().warn(f'could not publish the final zero velocity: {exc}')
         super().destroy_node()
