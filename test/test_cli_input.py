@@ -141,3 +141,20 @@ def test_make_demo_fails_when_the_run_does_not_converge(tmp_path, code):
     assert (proc.returncode == 0) == (code == 0), proc.stderr
     if code == 3:
         assert 'not converged' in proc.stderr
+
+
+@pytest.mark.parametrize('preset,expected', [(None, '1'), ('3', '3')])
+def test_cli_defaults_blas_to_one_thread_before_numpy(preset, expected):
+    """The CLI's in-process runs (synth, paper, sweep --workers 1) are small-matrix work: a
+    BLAS thread pool made one synthetic run cost 8x the CPU of a pool worker's. Importing the
+    CLI defaults the thread counts to 1 before numpy loads; a value the user set wins."""
+    from twoview_servo_ros import BLAS_THREAD_VARS
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
+    if preset is not None:
+        env['OPENBLAS_NUM_THREADS'] = preset
+    code = ('import os, sys; import twoview_servo_ros.cli; '
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'), 'numpy' in sys.modules)")
+    out = subprocess.run([os.sys.executable, '-c', code], env=env, capture_output=True,
+                         text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == [expected, 'True'], out.stdout

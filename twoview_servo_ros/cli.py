@@ -13,14 +13,21 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-import numpy as np
+from . import one_blas_thread
 
-from . import cli_types as T
-from . import engines, report, stopping
-from .core.frames import Pose2D
-from .core.metrics import success
-from .core.outcome import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED, exit_code
-from .core.params import RANGES, default_params_path, node_configs
+# Before numpy: the runs of synth, paper and an in-process sweep are small-matrix work, and
+# a BLAS thread pool made one synthetic run cost 8x the CPU of a sweep worker's.
+one_blas_thread()
+
+import numpy as np  # noqa: E402
+
+from . import cli_types as T  # noqa: E402
+from . import engines, report, stopping  # noqa: E402
+from .core.frames import Pose2D  # noqa: E402
+from .core.metrics import success  # noqa: E402
+from .core.outcome import (EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED,  # noqa: E402
+                           exit_code)
+from .core.params import RANGES, default_params_path, node_configs  # noqa: E402
 
 log = logging.getLogger('twoview_servo_ros.cli')  # also when run as __main__
 
