@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
@@ -34,8 +35,12 @@ SUPPORT_SMOOTH_S = 1.0
 # pose from H reads such a residual about 1 cm long (README, Limitations), so runs parked
 # 1.5-3 cm beside the goal timed out under the two tiers of half the tolerances and less.
 VERDICT_TIERS = ((0.25, 1.0, False), (0.5, 5.0, False), (1.0, 5.0, True))
-# At rest: the command in force would not cover REST_FRACTION of the tolerances in REST_S
-# (for the default tolerances, 1 mm/s and 0.025 deg/s), whatever converge_hold_s is.
+# At rest: the mean command of the last REST_S seconds would move the robot by less than
+# REST_FRACTION of the tolerances in REST_S (for the default tolerances, 1 cm and 0.25 deg: a
+# mean of 1 mm/s and 0.025 deg/s), whatever converge_hold_s is. The mean, not each frame: a
+# parked robot's heading law answers image noise with a w of a few hundredths of a deg/s of
+# either sign, which goes nowhere but crossed a per-frame bound (runs parked inside the
+# tolerances then timed out).
 REST_FRACTION = 0.25
 REST_S = 10.0
 
@@ -231,6 +236,7 @@ class SwitchingController:
         self.converged = False
         # since when the verdict's measure has been inside each of VERDICT_TIERS
         self._inside_since: list[Optional[float]] = [None] * len(VERDICT_TIERS)
+        self._rest: deque = deque()  # (tau, dt, v dt, w dt) of the last REST_S: the rest test
         self.switch_times: list[float] = []
         self._rule = RULES[self.policy.name](self.policy)  # the policy's rule, with its state
 
@@ -416,12 +422,21 @@ class SwitchingController:
         measure (the observed pose, or h13 and h33 for Table 1's law) and the command (v, w)
         of this step: within a quarter of the tolerances for ``converge_hold_s``, within
         half of them for 5 times that, or within the whole tolerances for 5 times that while
-        at rest (``REST_FRACTION``, ``REST_S``). A noise-free run stops at the first tier; no
-        tier needs ground truth."""
+        at rest (the mean command of the last ``REST_S``: ``REST_FRACTION``). A noise-free run
+        stops at the first tier; no tier needs ground truth."""
         c = self.cfg
         live = self.delta == HOMOGRAPHY and m.h_valid
-        at_rest = (abs(v) * REST_S < REST_FRACTION * c.converge_pose_m
-                   and abs(math.degrees(w)) * REST_S < REST_FRACTION * c.converge_phi_deg)
+        dt = 0.0 if not self._rest else min(max(tau - self._rest[-1][0], 0.0), 1.0)
+        self._rest.append((tau, dt, v * dt, w * dt))
+        while self._rest and self._rest[0][0] <= tau - REST_S:
+            self._rest.popleft()
+        # the mean command of the window (its first frame carries no interval) over REST_S
+        span = sum(q[1] for q in self._rest)
+        moved = sum(q[2] for q in self._rest) * REST_S / span if span > 0 else math.inf
+        turned = math.degrees(sum(q[3] for q in self._rest)) * REST_S / span if span > 0 \
+            else math.inf
+        at_rest = (abs(moved) < REST_FRACTION * c.converge_pose_m
+                   and abs(turned) < REST_FRACTION * c.converge_phi_deg)
         for i, (scale, holds, needs_rest) in enumerate(VERDICT_TIERS):
             if live and (at_rest or not needs_rest) and self.hom.at_goal(tau, m, scale):
                 if self._inside_since[i] is None:
