@@ -3,6 +3,7 @@ exit codes are the same, and documented, for every subcommand. No ROS, no simula
 import argparse
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -154,7 +155,7 @@ def test_cli_defaults_blas_to_one_thread_before_numpy(preset, expected):
         env['OPENBLAS_NUM_THREADS'] = preset
     code = ('import os, sys; import twoview_servo_ros.cli; '
             "print(os.environ.get('OPENBLAS_NUM_THREADS'), 'numpy' in sys.modules)")
-    out = subprocess.run([os.sys.executable, '-c', code], env=env, capture_output=True,
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
                          text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == [expected, 'True'], out.stdout

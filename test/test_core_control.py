@@ -474,14 +474,19 @@ def _plane_view(t, pose):
                            f_valid=False, h_valid=True, f_inliers=0, h_inliers=200)
 
 
-def _first_verdict_s(pose, t_end: float = 20.0, config: ControllerConfig = ControllerConfig()):
+def _first_verdict_s(pose, t_end: float = 20.0, config: ControllerConfig = ControllerConfig(),
+                     phi_noise_deg: float = 0.0, seed: int = 0):
     """Servo time of the first converged verdict for a robot held still at ``pose`` (the
-    images exact, the homography law from the start), None within ``t_end``."""
+    homography law from the start), None within ``t_end``. The images are exact, except that
+    each frame's H reads the heading with Gaussian noise of ``phi_noise_deg`` (image noise)."""
     from twoview_servo_ros.core.switching import PolicyConfig
+    rng = np.random.default_rng(seed)
     ctrl = SwitchingController(config, A, PolicyConfig(name='homography'))
     for k in range(int(t_end * 10)):
         t = 0.1 * k
-        ctrl.step(t, _plane_view(t, pose))
+        seen = pose if phi_noise_deg == 0.0 else P(
+            pose.x, pose.z, math.degrees(pose.phi) + rng.normal(0.0, phi_noise_deg))
+        ctrl.step(t, _plane_view(t, seen))
         if ctrl.converged:
             return t
     return None
@@ -545,26 +550,11 @@ def test_at_rest_does_not_depend_on_the_hold_time():
     assert _first_verdict_s(P(0.0, -0.03, 0.1), t_end=10.0, config=cfg) is None
 
 
-def _held_still_verdict_s(pose, phi_noise_deg: float, t_end: float = 60.0, seed: int = 0):
-    """Servo time of the first verdict for a robot held still at ``pose`` while each frame's
-    H reads its heading with Gaussian noise of ``phi_noise_deg`` (image noise), None if none."""
-    from twoview_servo_ros.core.switching import PolicyConfig
-    rng = np.random.default_rng(seed)
-    ctrl = SwitchingController(ControllerConfig(), A, PolicyConfig(name='homography'))
-    for k in range(int(t_end * 10)):
-        t = 0.1 * k
-        seen = P(pose.x, pose.z, math.degrees(pose.phi) + rng.normal(0.0, phi_noise_deg))
-        ctrl.step(t, _plane_view(t, seen))
-        if ctrl.converged:
-            return t
-    return None
-
-
 def test_at_rest_sums_the_commands_not_each_frame():
     """Parked 3 cm beside the goal, the heading law answers image noise with a w of either
     sign, 0.03-0.1 deg/s here (the heading read with 0.1 deg of noise), going nowhere: the
     robot is at rest and the verdict fires (read frame by frame, that w crossed the rest bound
     of 0.025 deg/s and synthetic runs parked 2-3 cm off timed out). A heading held 0.3 deg off
     is a steady w of 0.18 deg/s: no verdict."""
-    assert _held_still_verdict_s(P(0.03, 0.0, 0.0), 0.1) is not None
-    assert _held_still_verdict_s(P(0.03, 0.0, 0.3), 0.0) is None
+    assert _first_verdict_s(P(0.03, 0.0, 0.0), t_end=60.0, phi_noise_deg=0.1) is not None
+    assert _first_verdict_s(P(0.03, 0.0, 0.3), t_end=60.0) is None

@@ -432,11 +432,11 @@ class SwitchingController:
             self._rest.popleft()
         # the mean command of the window (its first frame carries no interval) over REST_S
         span = sum(q[1] for q in self._rest)
-        moved = sum(q[2] for q in self._rest) * REST_S / span if span > 0 else math.inf
-        turned = math.degrees(sum(q[3] for q in self._rest)) * REST_S / span if span > 0 \
-            else math.inf
-        at_rest = (abs(moved) < REST_FRACTION * c.converge_pose_m
-                   and abs(turned) < REST_FRACTION * c.converge_phi_deg)
+        at_rest = span > 0 and (
+            abs(sum(q[2] for q in self._rest)) * REST_S / span
+            < REST_FRACTION * c.converge_pose_m
+            and abs(math.degrees(sum(q[3] for q in self._rest))) * REST_S / span
+            < REST_FRACTION * c.converge_phi_deg)
         for i, (scale, holds, needs_rest) in enumerate(VERDICT_TIERS):
             if live and (at_rest or not needs_rest) and self.hom.at_goal(tau, m, scale):
                 if self._inside_since[i] is None:
