@@ -39,7 +39,7 @@
       pose_filter_phi: 0.3  # pose observer: correction gain of phi
       pose_phi_epipoles_m: 0.3  # m: the observer takes the heading from the epipoles beyond this distance (0: never)
       pose_phi_h13: true  # the observer takes the heading from h13 near the goal (within about pose_e0_m)
-      focal_online: true  # posture law: estimate the focal length from H (a bad calibration)
+      focal_online: true  # posture law: estimate the focal length from H where its plane faces the target camera (a bad calibration)
       focal_prior: 0.05  # weight of the configured focal length in that estimate
       focal_band: 0.15  # use the estimate once it is more than this fraction off the configured one (noise reads 3-7 %)
       focal_margin: 0.06  # posture law: shorten an estimated focal length in use by its distance from the configured one, at most this fraction

@@ -390,6 +390,81 @@ def test_focal_evidence_recovers_the_true_focal_length(x, z, deg, d_pi, scale):
     assert num / den == pytest.approx(scale ** 2, rel=1e-6)
 
 
+def _turned_plane(deg_turn):
+    """Unit normal of a vertical plane ``deg_turn`` deg away from facing the target camera."""
+    t = math.radians(deg_turn)
+    return np.array([math.sin(t), 0.0, -math.cos(t)])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-3, 3), st.floats(-20, -1), st.floats(-40, 40), st.floats(3, 20),
+       st.floats(0.5, 2.0), st.floats(-40, 40))
+def test_plane_tilt_reads_the_planes_share_of_h31_and_h11(x, z, deg, d_pi, scale, turn):
+    """Exact H and epipole of a camera ``scale`` times the configured focal length: both
+    shares are 0 for a plane facing the target camera; for one turned away they are what the
+    plane's n_x adds to h31 (``h31 + sin(phi) / alpha_true`` of it) and what it takes from
+    ``1 - h11^2`` (``h11 - cos(phi)`` is ``e_cx v1``), whatever the focal length."""
+    from hypothesis import assume
+    from twoview_servo_ros.core.models import plane_tilt
+    pose = P(x, z, deg)
+    H = homography(pose, _turned_plane(turn), d_pi, A * scale)
+    e_cx = epipoles(pose, A * scale)[0]
+    # away from the symmetric views (e_cx = alpha tan(phi) / 2), where it cannot be read
+    assume(abs(math.atan(e_cx / (A * scale)) - pose.phi / 2) > math.radians(2))
+    assume(abs(H[2, 0]) * A > 1e-3 and 1 - H[0, 0] ** 2 > 1e-6)  # else NaN: no evidence
+    v1 = H[2, 0] + math.sin(pose.phi) / (A * scale)
+    h11, c = H[0, 0], math.cos(pose.phi)
+    assert H[0, 0] - c == pytest.approx(e_cx * v1, rel=1e-6, abs=1e-9)  # the model itself
+    # 1 - h11^2 + p h31 with p = A13 + e^2 v1 (A13 = alpha sin phi): exact in v1
+    r = 1 - h11 ** 2 + (A * scale * math.sin(pose.phi) + e_cx ** 2 * v1) * H[2, 0]
+    tilt, share = plane_tilt(H, e_cx)
+    assert tilt == pytest.approx(v1 / H[2, 0], rel=1e-6, abs=1e-6)
+    assert share == pytest.approx(r / (1 - h11 ** 2), rel=1e-6, abs=1e-6)
+    if turn == 0.0:
+        assert abs(tilt) < 1e-6 and abs(share) < 1e-6
+
+
+def test_focal_estimate_ignores_a_plane_turned_away():
+    """A correctly configured camera whose H fits a plane turned away from facing the target
+    camera: eq. 9 reads such frames as a wrong focal length, 16-28 % long here (more than
+    ``focal_band``: it was used, as in the rendered general scene's lost runs) or 7 % short
+    (used as it is), and a plane turned 15 deg, seen far off-axis, as 43 % long (its n_x is a
+    small share of h31 and a large one of 1 - h11^2), and one turned 12 deg, seen nearly
+    where the views are symmetric, as 7 % short (the reverse). With the epipole the tilt shows, they
+    are no evidence and the configured focal length stays; the same frames of a plane facing
+    the camera, the camera 20 % short, still give the estimate."""
+    from twoview_servo_ros.core.controllers import PoseHomographyController
+    from twoview_servo_ros.core.models import focal_evidence
+
+    def run(x, z, turn, scale, deg=20.0):
+        c = PoseHomographyController(ControllerConfig(), A)
+        num = den = 0.0
+        for k in range(100):
+            pose = P(x, z, deg - 0.04 * k)
+            H = homography(pose, _turned_plane(turn), 8.0, A * scale)
+            e_cx, e_tx = epipoles(pose, A * scale)
+            n, d = focal_evidence(H, A)
+            num, den = num + n, den + d
+            c.observe(float(k), Measurement(float(k), e_cx, e_tx, H[0, 2], H[2, 2], H,
+                                            True, True), 0.0, 0.0)
+        return c.focal_scale, math.sqrt(num / den)
+
+    s, eq9_alone = run(-1.0, -3.0, 20.0, 1.0)
+    assert eq9_alone > 1.0 + ControllerConfig().focal_band
+    assert s == 1.0
+    s, eq9_alone = run(-1.5, -8.0, 30.0, 1.0)
+    assert eq9_alone < 0.95
+    assert s == 1.0
+    s, eq9_alone = run(-3.0, -2.0, 15.0, 1.0, deg=25.0)
+    assert eq9_alone > 1.4
+    assert s == 1.0
+    s, eq9_alone = run(0.5, -3.0, 12.0, 1.0, deg=25.0)
+    assert eq9_alone < 0.95
+    assert s == 1.0
+    s, _ = run(-1.0, -3.0, 0.0, 0.8)
+    assert s == pytest.approx(0.8, rel=0.01)
+
+
 def _pose_measurement(x, z, deg, d_pi=8.0):
     H = homography(P(x, z, deg), np.array([0.0, 0.0, -1.0]), d_pi, A)
     return Measurement(0.0, h13=H[0, 2], h33=H[2, 2], H=H, h_valid=True)

@@ -22,7 +22,7 @@ import numpy as np
 from .frames import wrap_angle
 from .geometry_types import TwoViewGeometry
 from .giveup import DEFAULT_GIVE_UP_S
-from .models import focal_evidence, pose_from_homography
+from .models import focal_evidence, plane_tilt, pose_from_homography
 from .ranges import range_errors
 from .scale import PlaneScaleEstimator
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
@@ -36,6 +36,11 @@ NO_MODEL = -1
 # configured value's weight (``focal_prior``): ten frames at 28 deg; an approach gathers
 # hundreds.
 FOCAL_LATCH_EVIDENCE = 10.0
+# A frame is focal evidence when its plane's n_x puts at most these shares of its h31 and of
+# its 1 - h11^2 (core.models.plane_tilt). Measured on logged runs (README, Results): they
+# keep a correct focal length within 5 % in the rendered general scene, where eq. 9 alone read
+# 17-28 % off, and keep 0.80-1.21 for focal lengths x0.8-x1.2 in the synthetic mixed scene.
+FOCAL_MAX_TILT = (0.1, 0.2)
 
 
 @dataclass(frozen=True)
@@ -389,7 +394,7 @@ class PoseHomographyController(HomographyController):
         self._obs_t = t
         if not m.h_valid:
             return
-        self._update_focal(m.H)
+        self._update_focal(m)
         meas = self._measure_pose(m, structure)
         if not all(math.isfinite(q) for q in meas):
             return
@@ -439,7 +444,7 @@ class PoseHomographyController(HomographyController):
             phi += e02 / (e2 + e02) * wrap_angle(math.asin(min(max(s13, -1.0), 1.0)) - phi)
         return pose_from_homography(m.H, a, self.d, phi=phi)
 
-    def _update_focal(self, H: np.ndarray) -> None:
+    def _update_focal(self, m: Measurement) -> None:
         """Least-squares focal length from every valid H so far (``focal_online``).
 
         The pose from H couples the lateral position to the heading through the focal length
@@ -447,7 +452,13 @@ class PoseHomographyController(HomographyController):
         ``alpha_x`` 25 % off, a heading error reads as a lateral one and the posture law ends
         at the wrong place or oscillates. Eq. 9 determines the focal length wherever
         ``phi != 0`` (:func:`core.models.focal_evidence`), and the approach turns the robot
-        through tens of degrees. ``focal_prior`` is the weight of the configured value, in
+        through tens of degrees. Eq. 9 is a plane facing the target camera (``n_x = 0``);
+        the H of a scene without one fits whichever surface the view holds, at an angle, and
+        read as eq. 9 it put a correct focal length 16-20 % long (README, Limitations). So
+        where F gives the epipole, a frame whose plane is seen turned away
+        (:func:`core.models.plane_tilt`, beyond ``FOCAL_MAX_TILT``) is no evidence, nor one
+        where the views cannot tell. A planar scene's F is degenerate: there H is the scene.
+        ``focal_prior`` is the weight of the configured value, in
         units of ``g^4`` (one frame at ``phi`` = 28 deg weighs 0.05); the estimate stays
         within a factor of 2 of it (every frame it averages does).
 
@@ -468,7 +479,10 @@ class PoseHomographyController(HomographyController):
         """
         if not self.cfg.focal_online:
             return
-        num, den = focal_evidence(H, self.alpha)
+        if m.f_valid and not all(abs(q) <= lim for q, lim
+                                 in zip(plane_tilt(m.H, m.e_cx), FOCAL_MAX_TILT)):
+            return  # H's plane is not eq. 9's, or the views cannot tell (NaN)
+        num, den = focal_evidence(m.H, self.alpha)
         if not (math.isfinite(num) and math.isfinite(den) and den > 0):
             return
         if not 0.25 * den <= num <= 4.0 * den:

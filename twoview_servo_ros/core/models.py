@@ -96,6 +96,37 @@ def focal_evidence(H: np.ndarray, alpha_x: float) -> tuple[float, float]:
     return g * g * (1.0 - float(H[0, 0]) ** 2), g ** 4
 
 
+def plane_tilt(H: np.ndarray, e_cx: float) -> tuple[float, float]:
+    """How far H's plane is from eq. 9's, a plane facing the target camera (``n_x = 0``),
+    from H and the current image's epipole ``e_cx`` (eq. 3), whatever the focal length.
+
+    A plane's H is ``A + e_c v^T``: ``A = K R K^-1`` is the rotation about y
+    (``A11 = A33 = cos(phi)``, ``A13 = alpha sin(phi)``, ``A31 = -sin(phi) / alpha``, so
+    ``A11^2 - A13 A31 = 1``), ``e_c = (e_cx, 0, 1)``, and ``v`` is the plane's normal over
+    its distance in pixels, so its ``v1`` is the plane's ``n_x`` term: ``h11 = A11 + e_cx v1``
+    and ``h31 = A31 + v1``. Those two identities of A make ``v1`` linear in H's elements:
+    ``v1 den = r`` with ``r = 1 - h11^2 + p h31``, ``p = h13 - e_cx (h33 - h11)`` and
+    ``den = p - 2 e_cx h11 + e_cx^2 h31``. :func:`focal_evidence` reads ``h11`` as ``A11``
+    and ``h31`` as ``A31``; returns the two shares that a tilt puts there:
+    ``(v1 / h31, r / (1 - h11^2))``, the first that of ``h31``, the second that of the
+    evidence ``1 - h11^2`` (it grows with ``e_cx v1``, the part in ``h11``). Both are 0 for a
+    plane facing the target camera. ``den`` vanishes where ``e_cx = alpha tan(phi) / 2``:
+    there the two views are symmetric about the baseline and no two-view test sees the tilt
+    (nor the focal length, without eq. 9); the first share is then NaN or large. NaN also
+    where ``h11^2 >= 1`` or ``h31 = 0``.
+    """
+    H = np.asarray(H, float)
+    h11, h13, h31, h33 = float(H[0, 0]), float(H[0, 2]), float(H[2, 0]), float(H[2, 2])
+    e = float(e_cx)
+    s2 = 1.0 - h11 * h11
+    p = h13 - e * (h33 - h11)  # A13 + e_cx^2 v1
+    r = s2 + p * h31
+    den = p - 2.0 * e * h11 + e * e * h31
+    if not (math.isfinite(r) and math.isfinite(den) and s2 > 0.0 and h31 != 0.0):
+        return math.nan, math.nan
+    return (r / den / h31 if den != 0.0 else math.nan), r / s2
+
+
 def psi_phi_from_homography(H: np.ndarray, alpha_x: float) -> tuple[float, float]:
     """(psi, phi) from H under ``n_x = 0`` (see :func:`pose_from_homography`): the ratio
     ``x / z`` does not depend on the unknown scale. Used for psi(t) of eq. 10 when the

@@ -87,8 +87,8 @@ DOCS: dict[str, Doc] = {
                                          'beyond this distance (0: never)'),
     _C + 'pose_phi_h13': Doc('', 'the observer takes the heading from h13 near the goal '
                                  '(within about pose_e0_m)'),
-    _C + 'focal_online': Doc('', 'posture law: estimate the focal length from H (a bad '
-                                 'calibration)'),
+    _C + 'focal_online': Doc('', 'posture law: estimate the focal length from H where its '
+                                 'plane faces the target camera (a bad calibration)'),
     _C + 'focal_prior': Doc('', 'weight of the configured focal length in that estimate'),
     _C + 'focal_band': Doc('', 'use the estimate once it is more than this fraction off the '
                                'configured one (noise reads 3-7 %)'),
