@@ -37,9 +37,9 @@ NO_MODEL = -1
 # hundreds.
 FOCAL_LATCH_EVIDENCE = 10.0
 # A frame is focal evidence when its plane's n_x puts at most these shares of its h31 and of
-# its 1 - h11^2 (core.models.plane_tilt). Measured on logged runs (README, Results): they
-# keep a correct focal length within 5 % in the rendered general scene, where eq. 9 alone read
-# 17-28 % off, and keep 0.80-1.21 for focal lengths x0.8-x1.2 in the synthetic mixed scene.
+# its 1 - h11^2 (core.models.plane_tilt). Chosen on logged runs (README, Limitations): in the
+# rendered general scene, where eq. 9 alone read a correct focal length 8-28 % off, they keep
+# it within 5 % (one run 14 %), and they keep x0.8-x1.2 in the synthetic mixed scene.
 FOCAL_MAX_TILT = (0.1, 0.2)
 
 
