@@ -430,9 +430,9 @@ def test_focal_estimate_ignores_a_plane_turned_away():
     ``focal_band``: it was used, as in the rendered general scene's lost runs) or 7 % short
     (used as it is), and a plane turned 15 deg, seen far off-axis, as 43 % long (its n_x is a
     small share of h31 and a large one of 1 - h11^2), and one turned 12 deg, seen nearly
-    where the views are symmetric, as 7 % short (the reverse). With the epipole the tilt shows, they
-    are no evidence and the configured focal length stays; the same frames of a plane facing
-    the camera, the camera 20 % short, still give the estimate."""
+    where the views are symmetric, as 7 % short (the reverse). With the epipole the tilt
+    shows, they are no evidence and the configured focal length stays; the same frames of a
+    plane facing the camera, the camera 20 % short, still give the estimate."""
     from twoview_servo_ros.core.controllers import PoseHomographyController
     from twoview_servo_ros.core.models import focal_evidence
 

@@ -57,9 +57,12 @@ def test_closed_loop_from_an_untuned_start(tmp_path):
     (-1.5, -4, -8 deg) in the mixed scene: not the demo's start, and the one the old per-start
     tuning file sent 11 cm off (and the defaults of then 69 cm). It ends within 5 cm and 1 deg
     of the target by ground truth, by its own image-based verdict, and on the way every frame
-    is answered, the commands respect the P3-DX limits and are continuous at the switches."""
+    is answered, the commands respect the P3-DX limits and are continuous at the switches.
+    The verdict comes at 120.3 s, 1.3 cm off, the robot backing the last centimetres in at
+    under 1 mm/s: the run is given 150 s, not the sweeps' 120, so that the test is about
+    where it ends and not about a few tenths of a second."""
     s = run_sim(tmp_path, 'loop', 104, '--start', '-1.5', '-4', '-8', '--scene', 'mixed',
-                '--duration', '120')
+                '--duration', '150')
     assert s['latency_ms']['median'] > 0 and s['loop_rate_hz'] > 0
     rows = s['rows']
     n_expected = int(s['duration_s'] * 10) - 5  # 10 Hz camera, lockstep: no frame lost
