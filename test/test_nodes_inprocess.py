@@ -408,8 +408,9 @@ def test_lost_target_stops_reports_and_resumes():
         assert cmds and all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in cmds)
         assert controller.diag.level == controller.diag.WARN
         assert 'too few matches' in controller.diag.message, controller.diag.message
-        # the target is back: it drives again and the report clears
-        feed(cur, moving, 15.0)
+        # the target is back: it drives again and the report clears (servo/state is its own
+        # topic: the state of the frame that moved it may arrive after the cmd_vel)
+        feed(cur, lambda s: moving(s) and states[-1][1]['delta'] >= 0, 15.0)
         back = states[-1][1]
         assert back['delta'] >= 0 and (back['v'] != 0.0 or back['w'] != 0.0), back
         assert 'no valid model' not in back['reason']
