@@ -445,7 +445,7 @@ class PoseHomographyController(HomographyController):
         return pose_from_homography(m.H, a, self.d, phi=phi)
 
     def _update_focal(self, m: Measurement) -> None:
-        """Least-squares focal length from every valid H so far (``focal_online``).
+        """Least-squares focal length from the valid H so far that are eq. 9's (``focal_online``).
 
         The pose from H couples the lateral position to the heading through the focal length
         (``x n_z / d_pi = h13 / alpha_x - sin(phi)``, ``sin(phi) = -alpha_x h31``): with
