@@ -465,6 +465,45 @@ def test_focal_estimate_ignores_a_plane_turned_away():
     assert s == pytest.approx(0.8, rel=0.01)
 
 
+def test_plane_scale_learns_only_from_a_plane_facing_the_target_camera(monkeypatch):
+    """``scale_online`` regresses H's position on the commanded motion, and reads the position
+    as eq. 9 does (``n_x = 0``). Where the heading is H's own (no structure, or near the
+    goal) a plane turned 20 deg puts its ``n_x`` into it: learnt from such frames, the plane
+    distance came out 17 % short of the plane's own ``d_pi / n_z``. With the epipole the tilt
+    shows (:func:`core.models.plane_tilt`), and those frames are no evidence: the prior (2x
+    off) stays, as with ``scale_online`` off. A facing plane is learnt.
+
+    The epipoles' heading would make the turned plane's position exact; its frames are kept
+    out all the same, because on rendered images a large tilt is also how an H that fits no
+    single plane shows (README, Results: the rendered general sweep with ``scale_online``).
+    """
+    import dataclasses
+
+    from twoview_servo_ros.core import controllers
+    from twoview_servo_ros.core.controllers import PoseHomographyController
+    from twoview_servo_ros.core.frames import unicycle_step
+
+    def run(turn, structure):
+        cfg = dataclasses.replace(ControllerConfig(), scale_online=True, d_over_nz=-8.0)
+        c = PoseHomographyController(cfg, A)
+        pose, v, w, dt = P(-1.0, -4.0, 15.0), 0.15, -0.01, 0.1
+        for k in range(200):
+            H = homography(pose, _turned_plane(turn), 4.0, A)
+            e_cx, e_tx = epipoles(pose, A)
+            c.observe(k * dt, Measurement(k * dt, e_cx, e_tx, H[0, 2], H[2, 2], H, True, True),
+                      v, w, structure)
+            pose = unicycle_step(pose, v, w, dt)
+        return c.d
+
+    assert run(0.0, False) == pytest.approx(-4.0, rel=0.01)
+    assert run(0.0, True) == pytest.approx(-4.0, rel=0.01)
+    assert run(20.0, False) == -8.0
+    assert run(20.0, True) == -8.0
+    turned = -4.0 / math.cos(math.radians(20.0))  # d_pi / n_z of the turned plane
+    monkeypatch.setattr(controllers, 'SCALE_MAX_TILT', (math.inf, math.inf))
+    assert run(20.0, False) / turned < 0.9  # what the test keeps out: 17 % short
+
+
 def _pose_measurement(x, z, deg, d_pi=8.0):
     H = homography(P(x, z, deg), np.array([0.0, 0.0, -1.0]), d_pi, A)
     return Measurement(0.0, h13=H[0, 2], h33=H[2, 2], H=H, h_valid=True)

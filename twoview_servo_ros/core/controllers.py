@@ -41,6 +41,10 @@ FOCAL_LATCH_EVIDENCE = 10.0
 # rendered general scene, where eq. 9 alone read a correct focal length 8-28 % off, they keep
 # it within 5 % (one run 14 %), and they keep x0.8-x1.2 in the synthetic mixed scene.
 FOCAL_MAX_TILT = (0.1, 0.2)
+# The plane-distance estimate (``scale_online``) reads H's position as eq. 9 does, so it takes
+# the same frames as evidence: in the rendered general scene the rest left runs parked 2-3 cm
+# off and timing out (README, Results).
+SCALE_MAX_TILT = FOCAL_MAX_TILT
 
 
 @dataclass(frozen=True)
@@ -398,7 +402,7 @@ class PoseHomographyController(HomographyController):
         meas = self._measure_pose(m, structure)
         if not all(math.isfinite(q) for q in meas):
             return
-        if self.scale is not None:
+        if self.scale is not None and self._facing(m, SCALE_MAX_TILT):
             d = self.scale.update(t, (meas[0] / self.d, meas[1] / self.d)).d_over_nz
             if d != self.d:  # the observer's position is in units of the scale in use
                 k = d / self.d
@@ -444,6 +448,14 @@ class PoseHomographyController(HomographyController):
             phi += e02 / (e2 + e02) * wrap_angle(math.asin(min(max(s13, -1.0), 1.0)) - phi)
         return pose_from_homography(m.H, a, self.d, phi=phi)
 
+    @staticmethod
+    def _facing(m: Measurement, limits: tuple[float, float]) -> bool:
+        """H's plane faces the target camera as eq. 9 assumes, to within ``limits`` of
+        :func:`core.models.plane_tilt`; True where F is degenerate (a planar scene: there H is
+        the scene), False where the views cannot tell (NaN)."""
+        return not m.f_valid or all(abs(q) <= lim for q, lim
+                                    in zip(plane_tilt(m.H, m.e_cx), limits))
+
     def _update_focal(self, m: Measurement) -> None:
         """Least-squares focal length from the valid H so far that are eq. 9's (``focal_online``).
 
@@ -479,8 +491,7 @@ class PoseHomographyController(HomographyController):
         """
         if not self.cfg.focal_online:
             return
-        if m.f_valid and not all(abs(q) <= lim for q, lim
-                                 in zip(plane_tilt(m.H, m.e_cx), FOCAL_MAX_TILT)):
+        if not self._facing(m, FOCAL_MAX_TILT):
             return  # H's plane is not eq. 9's, or the views cannot tell (NaN)
         num, den = focal_evidence(m.H, self.alpha)
         if not (math.isfinite(num) and math.isfinite(den) and den > 0):
