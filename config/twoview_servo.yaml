@@ -32,13 +32,13 @@
       pose_gamma: 0.15  # 1/s: posture law, v = gamma e cos(a) (Aicardi et al. 1995)
       pose_k: 0.6  # 1/s: posture law, w = k a + gamma cos(a) sin(a) / a (a + h theta)
       pose_h: 1.5  # posture law, weight of the heading theta in w
-      pose_e0_m: 0.07  # m: the goal's bearing fades out within about this distance
-      pose_fade: quartic  # quartic: the bearing fades as (e / e0)^4; hold: none within pose_e0_m, all beyond 2 pose_e0_m
+      pose_e0: 0.00875  # the goal's bearing fades out within about e0, this fraction of the plane distance in use (|d_over_nz| or its estimate): 7 cm at 8 m
+      pose_fade: quartic  # quartic: the bearing fades as (e / e0)^4; hold: none within e0, all beyond 2 e0
       pose_blend_s: 2.0  # s: fade-out of the continuity offset of the posture law
       pose_filter_xz: 0.1  # pose observer: correction gain of x, z by H (prediction: the command)
       pose_filter_phi: 0.3  # pose observer: correction gain of phi
       pose_phi_epipoles_m: 0.3  # m: the observer takes the heading from the epipoles beyond this distance (0: never)
-      pose_phi_h13: true  # the observer takes the heading from h13 near the goal (within about pose_e0_m)
+      pose_phi_h13: true  # the observer takes the heading from h13 near the goal (within about e0, pose_e0)
       focal_online: true  # posture law: estimate the focal length from H where its plane faces the target camera (a bad calibration)
       focal_prior: 0.05  # weight of the configured focal length in that estimate
       focal_band: 0.15  # use the estimate once it is more than this fraction off the configured one (noise reads 3-7 %)

@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from twoview_servo_ros.core.controllers import (ControllerConfig, EpipolarController,
                                                 HomographyController, Measurement)
@@ -509,6 +509,29 @@ def _pose_measurement(x, z, deg, d_pi=8.0):
     return Measurement(0.0, h13=H[0, 2], h33=H[2, 2], H=H, h_valid=True)
 
 
+@settings(max_examples=200, deadline=None)
+@given(x=st.floats(-0.3, 0.3), z=st.floats(-0.6, -0.01), deg=st.floats(-15.0, 15.0),
+       k=st.sampled_from([0.5, 2.0]))
+@example(x=-0.048, z=-0.3, deg=0.0, k=0.5)  # the x0.5 run from (-2, -10, -20): 4.8 cm beside
+def test_posture_law_steers_alike_whatever_plane_distance_is_configured(x, z, deg, k):
+    """An error in ``d_over_nz`` rescales the observed pose. The law's angles do not change,
+    and its fade-out zone is relative to the plane distance in use (``pose_e0``), so the
+    steering is the same and only the speed scales. With the zone fixed in metres, a
+    distance set at half the truth doubled the zone in true metres: the run from
+    (-2, -10, -20) was left 4.8 cm beside the goal with the bearing faded to 1 %."""
+    import dataclasses
+
+    from twoview_servo_ros.core.controllers import PoseHomographyController
+    m = _pose_measurement(x, z, deg)  # the true plane at 8 m
+    true = PoseHomographyController(ControllerConfig(), A)
+    off = PoseHomographyController(dataclasses.replace(ControllerConfig(), d_over_nz=-8.0 * k), A)
+    v0, w0, i0 = true.polar(m)
+    v1, w1, i1 = off.polar(m)
+    assert i1['e'] == pytest.approx(k * i0['e'], rel=1e-9)
+    assert w1 == pytest.approx(w0, rel=1e-6, abs=1e-9)
+    assert v1 == pytest.approx(k * v0, rel=1e-6, abs=1e-12)
+
+
 def test_posture_law_heads_for_the_goal_and_reverses_past_it():
     from twoview_servo_ros.core.controllers import PoseHomographyController
     c = PoseHomographyController(ControllerConfig(), A)
@@ -539,8 +562,8 @@ def test_posture_law_stabilises_the_unicycle_from_poses_around_the_goal():
     """Exact pose measurements, eq. 2 integrated: the law alone brings the robot home."""
     from twoview_servo_ros.core.controllers import PoseHomographyController
     from twoview_servo_ros.core.frames import unicycle_step
-    # (tolerances: within pose_e0_m of the goal the bearing fades out, so a start past the
-    # goal and off its axis keeps a lateral residual of a few cm and a heading of 1-2 deg)
+    # (tolerances: within pose_e0 |d_over_nz| of the goal the bearing fades out, so a start
+    # past the goal and off its axis keeps a lateral residual of a few cm and a heading of 1-2 deg)
     for start, tol, tol_deg in [((0.5, -2.0, 10.0), 0.02, 0.5), ((-0.3, -1.0, -15.0), 0.02, 0.5),
                                 ((0.0, -3.0, 20.0), 0.02, 0.5), ((0.2, 0.4, 5.0), 0.05, 2.0)]:
         c = PoseHomographyController(ControllerConfig(), A)

@@ -87,7 +87,7 @@ class ControllerConfig:
     pose_gamma: float = 0.15
     pose_k: float = 0.6
     pose_h: float = 1.5
-    pose_e0_m: float = 0.07
+    pose_e0: float = 0.00875
     pose_fade: str = 'quartic'
     pose_blend_s: float = 2.0
     pose_filter_xz: float = 0.1
@@ -430,7 +430,8 @@ class PoseHomographyController(HomographyController):
           baseline makes the epipoles unstable, as the paper says);
         - ``h13`` near the goal (``pose_phi_h13``): there ``h13 = alpha (sin phi + (x cos phi +
           z sin phi) / (d_pi / n_z))`` is mostly rotation, the small translation term taken from
-          the observer; weight ``e0^2 / (e^2 + e0^2)`` with ``e0 = pose_e0_m``.
+          the observer; weight ``e0^2 / (e^2 + e0^2)`` with ``e0`` the fade distance
+          (:attr:`fade_m`).
         Both sources are better conditioned than ``h31`` where they are used, so the lateral
         position inherits a smaller heading error (README, Results: the synthetic sweep).
         """
@@ -443,7 +444,7 @@ class PoseHomographyController(HomographyController):
                 phi += wgt * wrap_angle(math.atan(m.e_cx / a) - math.atan(m.e_tx / a) - phi)
         if c.pose_phi_h13 and self._obs is not None:
             ox, oz, op = self._obs
-            e2, e02 = ox * ox + oz * oz, c.pose_e0_m ** 2
+            e2, e02 = ox * ox + oz * oz, self.fade_m ** 2
             s13 = m.h13 / a - (ox * math.cos(op) + oz * math.sin(op)) / self.d
             phi += e02 / (e2 + e02) * wrap_angle(math.asin(min(max(s13, -1.0), 1.0)) - phi)
         return pose_from_homography(m.H, a, self.d, phi=phi)
@@ -509,6 +510,22 @@ class PoseHomographyController(HomographyController):
             self._focal_latched = True
         self.focal_scale = s if self._focal_latched else min(s, 1.0)
 
+    @property
+    def fade_m(self) -> float:
+        """The distance (m, in the observer's units) within which the goal's bearing fades
+        out: ``pose_e0`` times the plane distance in use, ``|d|``.
+
+        The bearing fades because near the goal it is mostly noise, and that noise is the
+        noise of H's translation, ``t n_z / d_pi``, which the image sets: in metres it
+        is proportional to the plane distance. The observer's pose is in units of the
+        distance in use, so a fade zone fixed in those metres moved with an error in
+        ``d_over_nz``: set at half the truth, the zone doubled in true metres and a
+        lateral residual of 5 cm went uncorrected; relative to ``|d|`` it stays where
+        the noise puts it, whatever the configured distance (README, Results: the
+        plane-distance table).
+        """
+        return self.cfg.pose_e0 * abs(self.d)
+
     def pose(self, m: Measurement) -> tuple[float, float, float]:
         if self._obs is not None:
             return self._obs
@@ -561,17 +578,18 @@ class PoseHomographyController(HomographyController):
         # v = gamma e cos(a) is the goal's distance along the heading: well conditioned at
         # any e. The bearing is not: near the goal it is mostly noise, and a lateral residual
         # there asks for a heading the robot cannot use (the goal beside it), so the steering
-        # fades it out (theta -> s theta): 'quartic' smoothly over about pose_e0_m, 'hold'
-        # between 2 pose_e0_m and pose_e0_m, holding the heading inside while v closes the
+        # fades it out (theta -> s theta): 'quartic' smoothly over about e0 (fade_m), 'hold'
+        # between 2 e0 and e0, holding the heading inside while v closes the
         # distance along it (the rendered scene, whose H pose is noisier, needs the latter).
         # (Within the hysteresis band of the direction the goal can be up to ~100 deg off the
         # heading; the faded bearing is taken on the line through the goal, in (-pi/2, pi/2],
         # so that a direction flip near the goal does not swing the steering by pi s.)
-        if c.pose_fade == 'hold':  # 0 within pose_e0_m, 1 beyond twice that
-            r = min(max(e / c.pose_e0_m - 1.0, 0.0), 1.0)
+        e0 = self.fade_m
+        if c.pose_fade == 'hold':  # 0 within e0, 1 beyond twice that
+            r = min(max(e / e0 - 1.0, 0.0), 1.0)
             sw = r * r * (3.0 - 2.0 * r)
         else:  # 'quartic': (e^2 / (e^2 + e0^2))^2
-            sw = (e * e / (e * e + c.pose_e0_m ** 2)) ** 2
+            sw = (e * e / (e * e + e0 * e0)) ** 2
         th_line = theta - math.pi if theta > math.pi / 2 else (
             theta + math.pi if theta <= -math.pi / 2 else theta)
         # The line's sign is undefined with the goal beside the robot (th_line -> +-pi/2):

@@ -28,7 +28,7 @@ RANGES: dict[str, tuple[float, float]] = {
     'controller.horizon_min_s': (0.1, 1000.0), 'controller.e_singular_px': (0.0, 100.0),
     'controller.output_filter': (0.01, 1.0), 'controller.rho_min': (0.01, 100.0),
     'controller.pose_gamma': (1e-3, 5.0), 'controller.pose_k': (1e-3, 10.0),
-    'controller.pose_h': (1e-3, 10.0), 'controller.pose_e0_m': (1e-3, 10.0),
+    'controller.pose_h': (1e-3, 10.0), 'controller.pose_e0': (1e-4, 1.0),
     'controller.pose_blend_s': (0.01, 100.0), 'controller.pose_filter_xz': (0.01, 1.0),
     'controller.pose_filter_phi': (0.01, 1.0), 'controller.focal_prior': (1e-6, 1e6),
     'controller.pose_phi_epipoles_m': (0.0, 100.0), 'controller.focal_band': (0.0, 1.0),

@@ -76,9 +76,11 @@ DOCS: dict[str, Doc] = {
     _C + 'pose_gamma': Doc('1/s', 'posture law, v = gamma e cos(a) (Aicardi et al. 1995)'),
     _C + 'pose_k': Doc('1/s', 'posture law, w = k a + gamma cos(a) sin(a) / a (a + h theta)'),
     _C + 'pose_h': Doc('', 'posture law, weight of the heading theta in w'),
-    _C + 'pose_e0_m': Doc('m', "the goal's bearing fades out within about this distance"),
+    _C + 'pose_e0': Doc('', "the goal's bearing fades out within about e0, this fraction of "
+                            'the plane distance in use (|d_over_nz| or its estimate): 7 cm '
+                            'at 8 m'),
     _C + 'pose_fade': Doc('', 'quartic: the bearing fades as (e / e0)^4; hold: none within '
-                              'pose_e0_m, all beyond 2 pose_e0_m', ('quartic', 'hold')),
+                              'e0, all beyond 2 e0', ('quartic', 'hold')),
     _C + 'pose_blend_s': Doc('s', 'fade-out of the continuity offset of the posture law'),
     _C + 'pose_filter_xz': Doc('', 'pose observer: correction gain of x, z by H (prediction: '
                                    'the command)'),
@@ -86,7 +88,7 @@ DOCS: dict[str, Doc] = {
     _C + 'pose_phi_epipoles_m': Doc('m', 'the observer takes the heading from the epipoles '
                                          'beyond this distance (0: never)'),
     _C + 'pose_phi_h13': Doc('', 'the observer takes the heading from h13 near the goal '
-                                 '(within about pose_e0_m)'),
+                                 '(within about e0, pose_e0)'),
     _C + 'focal_online': Doc('', 'posture law: estimate the focal length from H where its '
                                  'plane faces the target camera (a bad calibration)'),
     _C + 'focal_prior': Doc('', 'weight of the configured focal length in that estimate'),

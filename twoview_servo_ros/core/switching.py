@@ -31,9 +31,10 @@ SUPPORT_SMOOTH_S = 1.0
 # whether the robot must also be at rest). A quarter of them briefly: a run closing in stops
 # there. Half of them for longer: a run hovering in image noise. The whole tolerances only
 # once the law itself has parked the robot: the posture law cannot remove a lateral residual
-# near the goal (it fades the goal's bearing out within pose_e0_m), and the rendered world's
-# pose from H reads such a residual about 1 cm long (README, Limitations), so runs parked
-# 1.5-3 cm beside the goal timed out under the two tiers of half the tolerances and less.
+# near the goal (it fades the goal's bearing out within a fraction pose_e0 of the plane
+# distance), and the rendered world's pose from H reads such a residual about 1 cm long
+# (README, Limitations), so runs parked 1.5-3 cm beside the goal timed out under the two
+# tiers of half the tolerances and less.
 VERDICT_TIERS = ((0.25, 1.0, False), (0.5, 5.0, False), (1.0, 5.0, True))
 # At rest: the mean command of the last REST_S seconds would move the robot by less than
 # REST_FRACTION of the tolerances in REST_S (for the default tolerances, 1 cm and 0.25 deg: a
