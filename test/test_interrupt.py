@@ -165,6 +165,33 @@ def test_sigint_stops_a_sweep(tmp_path, engine, workers):
     assert json.loads(stdout)['end_reason'] == 'interrupted'
 
 
+def test_sigint_while_the_dask_cluster_starts(tmp_path):
+    """A Ctrl-C as the first worker process appears lands while ``LocalCluster`` is still
+    starting. Interrupted there, the half-built cluster was never ours to close, and
+    distributed's exit hook failed on it: rc 130 but a traceback (``assert w.status in ...:
+    Status.init``, or ``Nanny failed to start``), in 4 of 7 tries 2.0-3.2 s after the
+    start. The start now finishes first, and the cluster closes as after any interrupt."""
+    out = tmp_path / 'sweep.json'
+    proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.cli', 'sweep', '--n', '40',
+                             '--workers', '2', '--engine', 'dask', '--json', str(out)],
+                            env=env_for(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        wait_for(lambda: len(children(proc.pid)) >= 1, 60, 'a worker process', proc)
+        kids = children(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert 'Traceback' not in stderr, stderr
+    time.sleep(0.5)
+    assert [k for k in kids if alive(k)] == []
+    assert json.loads(out.read_text())['end_reason'] == 'interrupted'
+
+
 def test_synth_sigint_writes_interrupted_json(tmp_path):
     """A command without a partial run of its own still writes end_reason interrupted."""
     out = tmp_path / 'synth.json'

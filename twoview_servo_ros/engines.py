@@ -177,14 +177,20 @@ def _run_dask(fn, jobs, engine: Engine, on_done, setup) -> None:
             client = Client(engine.scheduler, timeout=CLUSTER_START_TIMEOUT_S)
         else:
             one_blas_thread()  # inherited by the worker processes (Dask sets it too)
-            cluster = LocalCluster(n_workers=engine.workers, threads_per_worker=1,
-                                   processes=True, host='127.0.0.1',
-                                   dashboard_address=':0',  # any free port, never a clash
-                                   preload=[__name__])
-            client = Client(cluster, timeout=CLUSTER_START_TIMEOUT_S)
-            kids = [_Pid(p) for p in client.run(os.getpid).values()]
-            for k in kids:  # a second Ctrl-C SIGKILLs them
-                stopping.register(k)
+            # A first Ctrl-C while the cluster starts waits until it is up (a few s): one
+            # interrupted half-built was never assigned here, so nothing closed it, and
+            # distributed's own exit hook then failed on its starting workers (a traceback:
+            # "assert w.status in ...: Status.init", or "Nanny failed to start").
+            with stopping.deferred():
+                cluster = LocalCluster(n_workers=engine.workers, threads_per_worker=1,
+                                       processes=True, host='127.0.0.1',
+                                       dashboard_address=':0',  # any free port, no clash
+                                       preload=[__name__])
+                client = Client(cluster, timeout=CLUSTER_START_TIMEOUT_S)
+                kids = [_Pid(p) for p in client.run(os.getpid).values()]
+                for k in kids:  # a second Ctrl-C SIGKILLs them
+                    stopping.register(k)
+            stopping.check()
         log.info(f'dask: {len(client.scheduler_info()["workers"])} workers at '
                  f'{client.scheduler.address}')
         task = _Indexed(fn, setup)
