@@ -513,18 +513,23 @@ class PoseHomographyController(HomographyController):
     @property
     def fade_m(self) -> float:
         """The distance (m, in the observer's units) within which the goal's bearing fades
-        out: ``pose_e0`` times the plane distance in use, ``|d|``.
+        out: ``pose_e0`` times the configured plane distance ``|d_over_nz|``.
 
         The bearing fades because near the goal it is mostly noise, and that noise is the
-        noise of H's translation, ``t n_z / d_pi``, which the image sets: in metres it
-        is proportional to the plane distance. The observer's pose is in units of the
-        distance in use, so a fade zone fixed in those metres moved with an error in
-        ``d_over_nz``: set at half the truth, the zone doubled in true metres and a
-        lateral residual of 5 cm went uncorrected; relative to ``|d|`` it stays where
-        the noise puts it, whatever the configured distance (README, Results: the
-        plane-distance table).
+        noise of H's translation, ``t n_z / d_pi``, which the image sets. The observer's
+        pose is in units of ``d_over_nz``, so a zone fixed in those metres moved with an
+        error in it: set at half the truth, the zone doubled in true metres and a lateral
+        residual of 5 cm went uncorrected; relative to it the zone stays where the image
+        noise puts it, and the steering is the same whatever distance is configured.
+
+        ``scale_online`` turns the observer's units into metres but leaves the zone at the
+        configured scene's: relative to the learnt distance (3.8-4.9 m in the rendered
+        general scene, where ``d_over_nz`` says 8) the zone shrank to 3-4 cm, and 7 of 41
+        runs there parked 2-2.5 cm beside the goal with the heading 1-5.7 deg off, the
+        heading the faded bearing still asks for with the goal beside the robot (README,
+        Limitations: near the goal).
         """
-        return self.cfg.pose_e0 * abs(self.d)
+        return self.cfg.pose_e0 * abs(self.cfg.d_over_nz)
 
     def pose(self, m: Measurement) -> tuple[float, float, float]:
         if self._obs is not None:
