@@ -515,8 +515,8 @@ def _pose_measurement(x, z, deg, d_pi=8.0):
 @example(x=-0.048, z=-0.3, deg=0.0, k=0.5)  # the x0.5 run from (-2, -10, -20): 4.8 cm beside
 def test_posture_law_steers_alike_whatever_plane_distance_is_configured(x, z, deg, k):
     """An error in ``d_over_nz`` rescales the observed pose. The law's angles do not change,
-    and its fade-out zone is relative to the plane distance in use (``pose_e0``), so the
-    steering is the same and only the speed scales. With the zone fixed in metres, a
+    and its fade-out zone is relative to the configured plane distance (``pose_e0``), so
+    the steering is the same and only the speed scales. With the zone fixed in metres, a
     distance set at half the truth doubled the zone in true metres: the run from
     (-2, -10, -20) was left 4.8 cm beside the goal with the bearing faded to 1 %."""
     import dataclasses

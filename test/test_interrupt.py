@@ -137,47 +137,16 @@ def test_facing_away_ends_by_itself(tmp_path):
     assert 'end: no_model' in err or 'end: target_lost' in err
 
 
-@pytest.mark.parametrize('engine, workers', [('local', 2), ('local', 1), ('dask', 2)])
-def test_sigint_stops_a_sweep(tmp_path, engine, workers):
+def _interrupted_sweep(tmp_path, engine: str, workers: int, ready) -> tuple:
+    """A 40-run ``sweep`` sent SIGINT once ``ready(proc)`` has returned: (stdout, JSON
+    written), after the common checks (exit 130, no traceback, no child left alive)."""
     out = tmp_path / 'sweep.json'
     proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.cli', 'sweep', '--n', '40',
                              '--workers', str(workers), '--engine', engine, '--json', str(out)],
                             env=env_for(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
-        if workers > 1:
-            wait_for(lambda: len(children(proc.pid)) >= workers, 60, 'pool workers', proc)
-        time.sleep(4.0)  # workers (or the process itself) inside a run
-        kids = children(proc.pid)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 130, stderr
-    assert 'Traceback' not in stderr, stderr
-    time.sleep(0.5)
-    assert [k for k in kids if alive(k)] == []
-    d = json.loads(out.read_text())
-    assert d['end_reason'] == 'interrupted'
-    assert d['report']['n_planned'] == 40 and d['report']['n'] == len(d['runs']) < 40
-    assert json.loads(stdout)['end_reason'] == 'interrupted'
-
-
-def test_sigint_while_the_dask_cluster_starts(tmp_path):
-    """A Ctrl-C as the first worker process appears lands while ``LocalCluster`` is still
-    starting. Interrupted there, the half-built cluster was never ours to close, and
-    distributed's exit hook failed on it: rc 130 but a traceback (``assert w.status in ...:
-    Status.init``, or ``Nanny failed to start``), in 4 of 7 tries 2.0-3.2 s after the
-    start. The start now finishes first, and the cluster closes as after any interrupt."""
-    out = tmp_path / 'sweep.json'
-    proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.cli', 'sweep', '--n', '40',
-                             '--workers', '2', '--engine', 'dask', '--json', str(out)],
-                            env=env_for(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    try:
-        wait_for(lambda: len(children(proc.pid)) >= 1, 60, 'a worker process', proc)
+        ready(proc)
         kids = children(proc.pid)
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=60)
@@ -189,7 +158,33 @@ def test_sigint_while_the_dask_cluster_starts(tmp_path):
     assert 'Traceback' not in stderr, stderr
     time.sleep(0.5)
     assert [k for k in kids if alive(k)] == []
-    assert json.loads(out.read_text())['end_reason'] == 'interrupted'
+    return stdout, json.loads(out.read_text())
+
+
+@pytest.mark.parametrize('engine, workers', [('local', 2), ('local', 1), ('dask', 2)])
+def test_sigint_stops_a_sweep(tmp_path, engine, workers):
+    def ready(proc):
+        if workers > 1:
+            wait_for(lambda: len(children(proc.pid)) >= workers, 60, 'pool workers', proc)
+        time.sleep(4.0)  # workers (or the process itself) inside a run
+
+    stdout, d = _interrupted_sweep(tmp_path, engine, workers, ready)
+    assert d['end_reason'] == 'interrupted'
+    assert d['report']['n_planned'] == 40 and d['report']['n'] == len(d['runs']) < 40
+    assert json.loads(stdout)['end_reason'] == 'interrupted'
+
+
+def test_sigint_while_the_dask_cluster_starts(tmp_path):
+    """A Ctrl-C as the first worker process appears lands while ``LocalCluster`` is still
+    starting. Interrupted there, the half-built cluster was never ours to close, and
+    distributed's exit hook failed on it: rc 130 but a traceback (``assert w.status in ...:
+    Status.init``, or ``Nanny failed to start``), in 4 of 7 tries 2.0-3.2 s after the
+    start. The start now finishes first, and the cluster closes as after any interrupt."""
+    def ready(proc):
+        wait_for(lambda: len(children(proc.pid)) >= 1, 60, 'a worker process', proc)
+
+    _, d = _interrupted_sweep(tmp_path, 'dask', 2, ready)
+    assert d['end_reason'] == 'interrupted'
 
 
 def test_synth_sigint_writes_interrupted_json(tmp_path):
