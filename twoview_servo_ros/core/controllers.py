@@ -515,19 +515,14 @@ class PoseHomographyController(HomographyController):
         """The distance (m, in the observer's units) within which the goal's bearing fades
         out: ``pose_e0`` times the configured plane distance ``|d_over_nz|``.
 
-        The bearing fades because near the goal it is mostly noise, and that noise is the
-        noise of H's translation, ``t n_z / d_pi``, which the image sets. The observer's
-        pose is in units of ``d_over_nz``, so a zone fixed in those metres moved with an
-        error in it: set at half the truth, the zone doubled in true metres and a lateral
-        residual of 5 cm went uncorrected; relative to it the zone stays where the image
-        noise puts it, and the steering is the same whatever distance is configured.
-
-        ``scale_online`` turns the observer's units into metres but leaves the zone at the
-        configured scene's: relative to the learnt distance (3.8-4.9 m in the rendered
-        general scene, where ``d_over_nz`` says 8) the zone shrank to 3-4 cm, and 7 of 41
-        runs there parked 2-2.5 cm beside the goal with the heading 1-5.7 deg off, the
-        heading the faded bearing still asks for with the goal beside the robot (README,
-        Limitations: near the goal).
+        The bearing fades because near the goal it is mostly noise, the noise of H's
+        translation ``t n_z / d_pi``, which the image sets. The observer's pose is in units
+        of ``d_over_nz``, so a zone fixed in those metres would move in true metres with an
+        error in it; relative to it the steering is the same whatever distance is
+        configured. ``scale_online`` turns the observer's units into metres but leaves the
+        zone at the configured scene's: relative to the learnt distance the zone shrinks
+        where that distance is short, and runs park beside the goal with the heading off
+        (README, Limitations: near the goal; Results: the plane-distance rows).
         """
         return self.cfg.pose_e0 * abs(self.cfg.d_over_nz)
 
