@@ -43,7 +43,8 @@
       focal_prior: 0.05  # weight of the configured focal length in that estimate
       focal_band: 0.15  # use the estimate once it is more than this fraction off the configured one (noise reads 3-7 %)
       focal_margin: 0.06  # posture law: shorten an estimated focal length in use by its distance from the configured one, at most this fraction
-      scale_online: false  # estimate d_pi / n_z from the commanded motion (core/scale.py); d_over_nz is its prior
+      scale_online: false  # estimate d_pi / n_z from the commanded motion (core/scale.py) and use it from the start; d_over_nz is its prior
+      scale_band: 0.5  # without scale_online, use that estimate once it puts the plane more than this fraction farther than d_over_nz (a prior too short slows the end phase); 3: never
       converge_pose_m: 0.04  # m: verdict, posture law: the farthest it accepts (observed pose), once parked there for 5 converge_hold_s; half of it for 5 converge_hold_s, a quarter for one
       converge_phi_deg: 1.0  # deg: verdict, posture law: and inside this heading (the same three tiers)
       converge_h13_px: 2.0  # px: verdict, homography_law 'paper': |h13| inside this

@@ -65,6 +65,7 @@ TEST_MARKS = {
     ('test_sweep_sim.py', 'test_success_map'): ('slow',),
     ('test_sweep_sim.py', 'test_the_front_end_reaches'): ('sim',),
     ('test_core_scale.py', 'test_verdict_does_not_fire'): ('slow',),
+    ('test_core_scale.py', 'test_a_plane_distance_set_at_half'): ('slow',),
     ('test_limits_bind.py', 'test_the_rendered_sweep_run'): ('sim',),
     ('test_limits_bind.py', 'test_synth_and'): ('slow',),
     ('test_limits_bind.py', 'test_the_controller_node'): ('ros',),

@@ -91,3 +91,63 @@ def test_verdict_does_not_fire_while_the_plane_distance_is_off(ratio, scale_onli
     assert s['end_reason'] in ('converged', 'timed_out')
     if scale_online:  # noise-free: the online scale makes the verdict fire, and honestly
         assert s['converged'] and success(s), s['final_error']
+
+
+def _law_after_driving(prior, true_d=-8.0, seconds=20.0, **cfg):
+    """A posture law fed the exact H of a plane ``true_d`` away (``d_pi / n_z``)
+    while the robot drives the command it is told, with ``d_over_nz`` set to ``prior``."""
+    import dataclasses
+
+    from twoview_servo_ros.core.controllers import (ControllerConfig, Measurement,
+                                                    PoseHomographyController)
+    from twoview_servo_ros.core.models import homography
+    c = PoseHomographyController(
+        dataclasses.replace(ControllerConfig(), d_over_nz=prior, **cfg), 554.26)
+    pose, v, w, dt = Pose2D(-1.0, -6.0, math.radians(10.0)), 0.2, -0.01, 0.1
+    for k in range(int(seconds / dt)):
+        H = homography(pose, np.array([0.0, 0.0, -1.0]), -true_d, 554.26)
+        c.observe(k * dt, Measurement(k * dt, h13=H[0, 2], h33=H[2, 2], H=H, h_valid=True),
+                  v, w)
+        pose = unicycle_step(pose, v, w, dt)
+    return c
+
+
+def test_a_plane_distance_configured_too_short_is_replaced_by_the_learnt_one():
+    """The end phase's speed is ``gamma e`` in units of the distance in use: a prior half the
+    truth halved it and timed out half of 100 random starts. So the distance learnt from the
+    commanded motion replaces a prior it finds more than ``scale_band`` too short, and only
+    then: a prior too long (the law tolerates the faster end phase) or short by less than the
+    band stays, bit for bit. ``scale_band: 3`` never replaces it (the estimate stays within
+    4x); ``scale_online`` uses the estimate on both sides."""
+    from twoview_servo_ros.core.controllers import ControllerConfig
+
+    def _plane_distance_in_use(prior, **kw):
+        return _law_after_driving(prior, **kw).d
+
+    assert _plane_distance_in_use(-4.0) == pytest.approx(-8.0, rel=0.02)
+    assert _plane_distance_in_use(-2.5) == pytest.approx(-8.0, rel=0.02)
+    assert _plane_distance_in_use(-16.0) == -16.0
+    assert _plane_distance_in_use(-6.0) == -6.0  # 8 / 6 = 1.33: inside the band
+    assert _plane_distance_in_use(-6.0, scale_band=0.2) == pytest.approx(-8.0, rel=0.02)
+    assert _plane_distance_in_use(-4.0, scale_band=3.0) == -4.0
+    assert _plane_distance_in_use(-16.0, scale_online=True) == pytest.approx(-8.0, rel=0.02)
+    assert _plane_distance_in_use(-4.0, seconds=0.5) == -4.0  # no motion yet: the prior
+    for bad in (-0.1, 3.5, math.nan):
+        with pytest.raises(ValueError, match='scale_band'):
+            ControllerConfig(scale_band=bad)
+
+
+@pytest.mark.parametrize('start', [(-2, -10, -20), (-8, -20, -10), (5, -15, 5)])
+def test_a_plane_distance_set_at_half_the_truth_still_homes_and_says_so(start):
+    """The plane-distance table of the README at x0.5, sigma = 1 px: with the prior's units
+    the end phase ran at half speed and all three runs timed out (3.0-3.7 cm off, the verdict
+    silent). With the learnt distance in use they converge, within 5 cm / 1 deg."""
+    import dataclasses
+
+    from twoview_servo_ros.core.controllers import ControllerConfig
+    from twoview_servo_ros.core.metrics import success
+    from twoview_servo_ros.core.synthetic import PLANE_Z, SynthConfig, run_synthetic
+    ctrl = dataclasses.replace(ControllerConfig(), d_over_nz=-0.5 * PLANE_Z)
+    s = run_synthetic(SynthConfig(start=Pose2D(start[0], start[1], math.radians(start[2])),
+                                  controller=ctrl, noise_px=1.0, seed=0)).summary
+    assert s['converged'] and success(s), (s['end_reason'], s['final_error'])

@@ -24,7 +24,7 @@ from .geometry_types import TwoViewGeometry
 from .giveup import DEFAULT_GIVE_UP_S
 from .models import focal_evidence, plane_tilt, pose_from_homography
 from .ranges import range_errors
-from .scale import PlaneScaleEstimator
+from .scale import PlaneScaleEstimator, ScaleEstimate
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
@@ -99,6 +99,7 @@ class ControllerConfig:
     focal_band: float = 0.15
     focal_margin: float = 0.06
     scale_online: bool = False
+    scale_band: float = 0.5
     converge_pose_m: float = 0.04
     converge_phi_deg: float = 1.0
     converge_h13_px: float = 2.0
@@ -358,8 +359,9 @@ class PoseHomographyController(HomographyController):
     goal is behind. Unlike Table 1's law it needs no time-indexed h13 goal from psi(t), which
     is noise near the target (psi = -atan(x / z) with x, z -> 0); h13 -> 0, h33 -> 1 alone
     leaves a one-parameter family of poses. An error in ``d_over_nz`` only rescales e, so it
-    changes the speed, not the goal. Continuity at a switch: an offset on (v, w) fades out
-    over ``blend_s`` like the offsets of the trackers.
+    changes the speed, not the goal; one that slows it is corrected (:meth:`_use_scale`).
+    Continuity at a switch: an offset on (v, w) fades out over ``blend_s`` like the offsets of
+    the trackers.
     """
 
     def __init__(self, config: ControllerConfig, alpha_x: float):
@@ -371,10 +373,11 @@ class PoseHomographyController(HomographyController):
         self.blend_s = config.pose_blend_s
         self._focal_num = self._focal_den = 0.0
         self._focal_latched = False
-        # d_pi / n_z in use: the configured prior, then (scale_online) the estimate from the
-        # commanded motion (core.scale)
+        # d_pi / n_z in use: the configured prior, then the estimate from the commanded motion
+        # (core.scale): always with scale_online, else once it is scale_band farther (_use_scale)
         self.d = config.d_over_nz
-        self.scale = PlaneScaleEstimator(config.d_over_nz) if config.scale_online else None
+        self.scale = PlaneScaleEstimator(config.d_over_nz)
+        self._scale_latched = config.scale_online
 
     def observe(self, t: float, m: Measurement, v: float, w: float,
                 structure: bool = False) -> None:
@@ -393,8 +396,7 @@ class PoseHomographyController(HomographyController):
             dt = t - self._obs_t
             x, z, phi = self._obs
             self._obs = (x - math.sin(phi) * v * dt, z + math.cos(phi) * v * dt, phi + w * dt)
-        if self.scale is not None:
-            self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan)
+        self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan)
         self._obs_t = t
         if not m.h_valid:
             return
@@ -402,8 +404,8 @@ class PoseHomographyController(HomographyController):
         meas = self._measure_pose(m, structure)
         if not all(math.isfinite(q) for q in meas):
             return
-        if self.scale is not None and self._facing(m, SCALE_MAX_TILT):
-            d = self.scale.update(t, (meas[0] / self.d, meas[1] / self.d)).d_over_nz
+        if self._facing(m, SCALE_MAX_TILT):
+            d = self._use_scale(self.scale.update(t, (meas[0] / self.d, meas[1] / self.d)))
             if d != self.d:  # the observer's position is in units of the scale in use
                 k = d / self.d
                 meas = (meas[0] * k, meas[1] * k, meas[2])
@@ -417,6 +419,24 @@ class PoseHomographyController(HomographyController):
         dphi = wrap_angle(meas[2] - phi)
         kx, kp = c.pose_filter_xz, c.pose_filter_phi
         self._obs = (x + kx * (meas[0] - x), z + kx * (meas[1] - z), phi + kp * dphi)
+
+    def _use_scale(self, est: ScaleEstimate) -> float:
+        """The plane distance the observer uses, given the estimate from the commanded motion.
+
+        The posture law's speed is ``gamma e`` with ``e`` in units of the distance in use, so
+        a configured distance shorter than the truth slows the end phase by that factor, and
+        runs time out still closing in; a longer one speeds it up, which the law tolerates.
+        The estimate is used, then, once it puts the plane more than ``scale_band`` farther
+        than configured, and from then on (latched); nearer, the configured value stays.
+        Nearer is the side on which the learnt distance cost runs: in the rendered general
+        scene it learns the nearest objects, short of the configured distance, and the slower
+        end phase left runs parked beside the goal. ``scale_online`` uses the estimate on both
+        sides from the start. The figures: README, Results (the plane-distance rows).
+        """
+        if not self._scale_latched and (
+                abs(est.d_over_nz) > (1.0 + self.cfg.scale_band) * abs(self.cfg.d_over_nz)):
+            self._scale_latched = True
+        return est.d_over_nz if self._scale_latched else self.d
 
     def _measure_pose(self, m: Measurement, structure: bool) -> tuple[float, float, float]:
         """This frame's pose from H, with the heading taken where it is best measured.
@@ -519,10 +539,10 @@ class PoseHomographyController(HomographyController):
         translation ``t n_z / d_pi``, which the image sets. The observer's pose is in units
         of ``d_over_nz``, so a zone fixed in those metres would move in true metres with an
         error in it; relative to it the steering is the same whatever distance is
-        configured. ``scale_online`` turns the observer's units into metres but leaves the
-        zone at the configured scene's: relative to the learnt distance the zone shrinks
-        where that distance is short, and runs park beside the goal with the heading off
-        (README, Limitations: near the goal; Results: the plane-distance rows).
+        configured. The learnt distance (:meth:`_use_scale`) turns the observer's units into
+        metres but leaves the zone at the configured scene's: relative to the learnt distance
+        the zone shrinks where that distance is short, and runs park beside the goal with the
+        heading off (README, Limitations: near the goal; Results: the plane-distance rows).
         """
         return self.cfg.pose_e0 * abs(self.cfg.d_over_nz)
 

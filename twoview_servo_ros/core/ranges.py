@@ -32,6 +32,7 @@ RANGES: dict[str, tuple[float, float]] = {
     'controller.pose_blend_s': (0.01, 100.0), 'controller.pose_filter_xz': (0.01, 1.0),
     'controller.pose_filter_phi': (0.01, 1.0), 'controller.focal_prior': (1e-6, 1e6),
     'controller.pose_phi_epipoles_m': (0.0, 100.0), 'controller.focal_band': (0.0, 1.0),
+    'controller.scale_band': (0.0, 3.0),
     'controller.focal_margin': (0.0, 0.5),
     'controller.converge_pose_m': (1e-4, 10.0),
     'controller.converge_phi_deg': (1e-3, 45.0),

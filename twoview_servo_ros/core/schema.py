@@ -96,7 +96,11 @@ DOCS: dict[str, Doc] = {
     _C + 'focal_margin': Doc('', 'posture law: shorten an estimated focal length in use by '
                                  'its distance from the configured one, at most this fraction'),
     _C + 'scale_online': Doc('', 'estimate d_pi / n_z from the commanded motion '
-                                 '(core/scale.py); d_over_nz is its prior'),
+                                 '(core/scale.py) and use it from the start; d_over_nz is '
+                                 'its prior'),
+    _C + 'scale_band': Doc('', 'without scale_online, use that estimate once it puts the plane '
+                               'more than this fraction farther than d_over_nz (a prior too '
+                               'short slows the end phase); 3: never'),
     _C + 'converge_pose_m': Doc('m', 'verdict, posture law: the farthest it accepts (observed '
                                      'pose), once parked there for 5 converge_hold_s; half of '
                                      'it for 5 converge_hold_s, a quarter for one'),
