@@ -151,3 +151,19 @@ def test_a_plane_distance_set_at_half_the_truth_still_homes_and_says_so(start):
     s = run_synthetic(SynthConfig(start=Pose2D(start[0], start[1], math.radians(start[2])),
                                   controller=ctrl, noise_px=1.0, seed=0)).summary
     assert s['converged'] and success(s), (s['end_reason'], s['final_error'])
+
+
+def test_the_fade_out_zone_stays_put_in_true_metres_when_the_learnt_distance_takes_over():
+    """The observer's units change when the learnt distance replaces a short prior; the zone
+    in which the goal's bearing fades out (``pose_e0`` of the plane distance) must not: with
+    the zone left at the prior's, half the truth halved it in true metres, and runs parked
+    with the heading 1.5-6 deg off. A learnt distance nearer than configured
+    (``scale_online``) leaves the zone at the configured one's."""
+    from twoview_servo_ros.core.controllers import ControllerConfig
+    e0 = ControllerConfig().pose_e0
+    half = _law_after_driving(-4.0)
+    assert half.d == pytest.approx(-8.0, rel=0.02)
+    assert half.fade_m == pytest.approx(e0 * 8.0, rel=0.02)  # 7 cm of true metres, as at -8
+    assert _law_after_driving(-4.0, seconds=0.5).fade_m == pytest.approx(e0 * 4.0)
+    assert _law_after_driving(-16.0).fade_m == pytest.approx(e0 * 16.0)
+    assert _law_after_driving(-16.0, scale_online=True).fade_m == pytest.approx(e0 * 16.0)

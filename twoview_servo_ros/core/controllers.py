@@ -533,18 +533,21 @@ class PoseHomographyController(HomographyController):
     @property
     def fade_m(self) -> float:
         """The distance (m, in the observer's units) within which the goal's bearing fades
-        out: ``pose_e0`` times the configured plane distance ``|d_over_nz|``.
+        out: ``pose_e0`` times the plane distance, the configured ``|d_over_nz|`` or the
+        learnt one in use (:meth:`_use_scale`) where that is farther.
 
         The bearing fades because near the goal it is mostly noise, the noise of H's
         translation ``t n_z / d_pi``, which the image sets. The observer's pose is in units
-        of ``d_over_nz``, so a zone fixed in those metres would move in true metres with an
-        error in it; relative to it the steering is the same whatever distance is
-        configured. The learnt distance (:meth:`_use_scale`) turns the observer's units into
-        metres but leaves the zone at the configured scene's: relative to the learnt distance
-        the zone shrinks where that distance is short, and runs park beside the goal with the
-        heading off (README, Limitations: near the goal; Results: the plane-distance rows).
+        of the distance in use, so a zone fixed in those metres would move in true metres
+        with an error in it; relative to it the steering is the same whatever distance is
+        configured, and a learnt distance that replaces a short prior leaves the zone where
+        it was in true metres (relative to the prior, the zone halved at half the truth, and
+        runs parked with the heading off). A learnt distance nearer than configured
+        (``scale_online``) leaves the zone at the configured scene's: relative to it the zone
+        shrank, and runs parked beside the goal with the heading off too (README,
+        Limitations: near the goal; Results: the plane-distance rows).
         """
-        return self.cfg.pose_e0 * abs(self.cfg.d_over_nz)
+        return self.cfg.pose_e0 * max(abs(self.cfg.d_over_nz), abs(self.d))
 
     def pose(self, m: Measurement) -> tuple[float, float, float]:
         if self._obs is not None:
