@@ -32,7 +32,7 @@
       pose_gamma: 0.15  # 1/s: posture law, v = gamma e cos(a) (Aicardi et al. 1995)
       pose_k: 0.6  # 1/s: posture law, w = k a + gamma cos(a) sin(a) / a (a + h theta)
       pose_h: 1.5  # posture law, weight of the heading theta in w
-      pose_e0: 0.00875  # the goal's bearing fades out within about e0, this fraction of the configured plane distance, -d_over_nz: 7 cm at 8 m
+      pose_e0: 0.00875  # the goal's bearing fades out within about e0, this fraction of the plane distance (-d_over_nz: 7 cm at 8 m, or the learnt one in use where farther)
       pose_fade: quartic  # quartic: the bearing fades as (e / e0)^4; hold: none within e0, all beyond 2 e0
       pose_blend_s: 2.0  # s: fade-out of the continuity offset of the posture law
       pose_filter_xz: 0.1  # pose observer: correction gain of x, z by H (prediction: the command)

@@ -41,9 +41,9 @@ FOCAL_LATCH_EVIDENCE = 10.0
 # rendered general scene, where eq. 9 alone read a correct focal length 8-28 % off, they keep
 # it within 5 % (one run 14 %), and they keep x0.8-x1.2 in the synthetic mixed scene.
 FOCAL_MAX_TILT = (0.1, 0.2)
-# The plane-distance estimate (``scale_online``) reads H's position as eq. 9 does, so it takes
-# the same frames as evidence: in the rendered general scene the rest left runs parked 2-3 cm
-# off and timing out (README, Results).
+# The plane-distance estimate (``scale_band``, ``scale_online``) reads H's position as eq. 9
+# does, so it takes the same frames as evidence: in the rendered general scene the rest left
+# runs parked 2-3 cm off and timing out (README, Results).
 SCALE_MAX_TILT = FOCAL_MAX_TILT
 
 

@@ -77,7 +77,8 @@ DOCS: dict[str, Doc] = {
     _C + 'pose_k': Doc('1/s', 'posture law, w = k a + gamma cos(a) sin(a) / a (a + h theta)'),
     _C + 'pose_h': Doc('', 'posture law, weight of the heading theta in w'),
     _C + 'pose_e0': Doc('', "the goal's bearing fades out within about e0, this fraction of "
-                            'the configured plane distance, -d_over_nz: 7 cm at 8 m'),
+                            'the plane distance (-d_over_nz: 7 cm at 8 m, or the learnt one '
+                            'in use where farther)'),
     _C + 'pose_fade': Doc('', 'quartic: the bearing fades as (e / e0)^4; hold: none within '
                               'e0, all beyond 2 e0', ('quartic', 'hold')),
     _C + 'pose_blend_s': Doc('s', 'fade-out of the continuity offset of the posture law'),
