@@ -74,6 +74,13 @@
       planar_ratio: 0.95  # F is degenerate when H explains this fraction of its inliers (planar scene or short baseline)
       h_prior_keep: 0.7  # keep the last frame's plane while it has this fraction of the best plane's support
       seed: 0  # RANSAC seed: a seed and a config give the same run
+    mount:
+      forward_m: 0.0  # m: the optical centre's offset ahead of the wheel axle (base_link x): the controller's kinematics
+      left_m: 0.0  # m: the optical centre's offset to the left of the axle midpoint (base_link y)
+      height_m: 0.45  # m: the optical centre above the floor (the simulator; planar motion does not need it)
+      roll_deg: 0.0  # deg: camera_link's roll about base_link x (URDF rpy): matched points are rotated into a level camera
+      pitch_deg: 0.0  # deg: camera_link's pitch about y, positive looking down (URDF rpy)
+      yaw_deg: 0.0  # deg: camera_link's yaw about z, positive looking left (URDF rpy)
     matcher:
       detector: sift  # feature detector (those of the installed OpenCV); SIFT holds matches across the scale change of far starts
       n_features: 1000  # strongest keypoints kept per image

@@ -18,6 +18,7 @@ from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.controllers import EPIPOLAR, HOMOGRAPHY, NO_MODEL
 from twoview_servo_ros.core.frames import Pose2D
 from twoview_servo_ros.core.geometry_types import TwoViewGeometry
+from twoview_servo_ros.core.lens import Lens
 from twoview_servo_ros.core.servo import PHASES
 from twoview_servo_ros.nodes import conversions as C
 
@@ -37,6 +38,7 @@ STATE_END = dict(STATE, phase='stopped', delta=-1, v=0.0, w=0.0, end_reason='tar
                  reason='no valid model: too few matches')
 STATE_NO_REASON = {k: v for k, v in STATE.items() if k != 'reason'}
 CAM = PinholeCamera(520.0, 515.0, 319.5, 241.0, 640, 480)
+LENS = Lens('equidistant', (0.02, -0.005, 0.001, 0.0))
 CUR = RNG.uniform(0, 640, (11, 2)).astype(np.float32)
 TGT = RNG.uniform(0, 480, (11, 2)).astype(np.float32)
 SCORE = RNG.uniform(0, 1, 11).astype(np.float32)
@@ -59,6 +61,10 @@ CASES: list[tuple[str, str, Callable[[Any], tuple], str, Any]] = [
      'compressed_msg_to_array', (np.ascontiguousarray(RGB[:, :, ::-1]), False)),  # BGR
     ('camera_info', 'camera_to_camera_info', lambda c: (CAM, hdr(c)),
      'camera_info_to_camera', CAM),
+    ('camera_info_lens', 'camera_to_camera_info', lambda c: (CAM, hdr(c), LENS),
+     'camera_info_to_lens', LENS),
+    ('camera_info_pinhole', 'camera_to_camera_info', lambda c: (CAM, hdr(c)),
+     'camera_info_to_lens', Lens()),
     ('geometry', 'geometry_to_msg', lambda c: (GEOM,), 'geometry_from_msg', GEOM),
     ('geometry_stamp', 'geometry_to_msg', lambda c: (GEOM, c.sec_to_stamp(99.5)),
      'geometry_from_msg', dataclasses.replace(GEOM, stamp=99.5)),

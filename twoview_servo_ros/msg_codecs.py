@@ -23,6 +23,7 @@ from . import compressed_image, layouts
 from .core.camera import PinholeCamera
 from .core.frames import Pose2D, paper_to_ros, ros_to_paper
 from .core.geometry_types import TwoViewGeometry
+from .core.lens import Lens
 
 # ROS 2 message type names, as rosbag2 stores them
 IMAGE = 'sensor_msgs/msg/Image'
@@ -45,7 +46,8 @@ BASE_FRAME = 'base_link'
 CODEC_NAMES: tuple[str, ...] = (
     'stamp_to_sec', 'sec_to_stamp', 'stamp_to_ns', 'ns_to_stamp', 'header', 'header_stamp_ns',
     'image_msg_to_array', 'array_to_image_msg', 'compressed_msg_to_array',
-    'array_to_compressed_msg', 'camera_info_to_camera', 'camera_to_camera_info',
+    'array_to_compressed_msg', 'camera_info_to_camera', 'camera_info_to_lens',
+    'camera_to_camera_info',
     'geometry_to_msg', 'geometry_from_msg', 'state_to_msg', 'state_from_msg',
     'matches_to_msg', 'matches_from_msg', 'twist_to_msg', 'twist_from_msg',
     'pose_to_msg', 'pose_from_msg', 'odometry_to_msg', 'odometry_from_msg',
@@ -162,15 +164,25 @@ class Codecs:
         uncalibrated."""
         return layouts.camera_from_k(msg.k, msg.width, msg.height)
 
-    def camera_to_camera_info(self, cam: PinholeCamera, header: Any = None) -> Any:
-        """PinholeCamera -> sensor_msgs/CameraInfo (plumb_bob, no distortion, P = [K | 0])."""
+    def camera_info_to_lens(self, msg: Any) -> Lens:
+        """sensor_msgs/CameraInfo -> its Lens (``distortion_model``, ``d``); ``ValueError``
+        (``core.lens.LensError``) naming an unknown model or a wrong coefficient count."""
+        return Lens.from_camera_info(str(msg.distortion_model), list(msg.d))
+
+    def camera_to_camera_info(self, cam: PinholeCamera, header: Any = None,
+                              lens: Lens = Lens()) -> Any:
+        """PinholeCamera -> sensor_msgs/CameraInfo (P = [K | 0]): the lens's model and
+        coefficients, or plumb_bob with five zeros for a pinhole (the raw image is the
+        rectified one)."""
         k, r, p = layouts.camera_to_k_p(cam)
         roi = self.types.new('sensor_msgs/msg/RegionOfInterest', x_offset=0, y_offset=0,
                              height=0, width=0, do_rectify=False)
         return self.types.new(
             CAMERA_INFO, header=self._header(header), height=int(cam.height),
-            width=int(cam.width), distortion_model='plumb_bob',
-            d=self.types.float64_seq(np.zeros(5)), k=k, r=r, p=p, binning_x=0, binning_y=0,
+            width=int(cam.width),
+            distortion_model=lens.model if not lens.identity else 'plumb_bob',
+            d=self.types.float64_seq(np.array(lens.d) if not lens.identity else np.zeros(5)),
+            k=k, r=r, p=p, binning_x=0, binning_y=0,
             roi=roi)
 
     # -- std_msgs/Float64MultiArray layouts (two_view/geometry, servo/state) --------------

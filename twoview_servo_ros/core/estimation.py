@@ -476,11 +476,20 @@ def estimate(current_px: np.ndarray, target_px: np.ndarray, camera: PinholeCamer
 
 class TwoViewEstimator:
     """Stateful wrapper of :func:`estimate`: the epipole jump between frames, and the
-    previous H as the prior of the planar fit (``h_prior_keep``)."""
+    previous H as the prior of the planar fit (``h_prior_keep``).
 
-    def __init__(self, camera: PinholeCamera, config: EstimatorConfig = EstimatorConfig()):
+    ``optics`` (``core.lens.Optics``): the real camera's lens and its rotation on the base.
+    Both images' matched pixels, raw as ``two_view/matches`` carries them, are first mapped
+    into the virtual level pinhole camera (undistorted, then ``K R K^-1``), so F, H and the
+    epipoles are the paper's planar-motion models (eq. 3, 7-9) whatever the mount's tilt
+    and the lens. None, or an identity, leaves the pixels as they are.
+    """
+
+    def __init__(self, camera: PinholeCamera, config: EstimatorConfig = EstimatorConfig(),
+                 optics: Any = None):
         self.camera = camera
         self.config = config
+        self.optics = optics
         self.hooks: list[Hook] = []  # timing of the fits, stages H and F (core.timing)
         self._prev: tuple[float, float] | None = None
         self._prev_H: np.ndarray | None = None
@@ -491,6 +500,9 @@ class TwoViewEstimator:
 
     def __call__(self, current_px: np.ndarray, target_px: np.ndarray,
                  stamp: float = 0.0) -> TwoViewGeometry:
+        if self.optics is not None and not self.optics.identity:
+            current_px = self.optics.rectify(current_px)
+            target_px = self.optics.rectify(target_px)
         g = estimate(current_px, target_px, self.camera, self.config, stamp, self._prev_H,
                      self.hooks)
         self._prev_H = np.array(g.H, float) if g.h_valid else None

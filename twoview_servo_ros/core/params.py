@@ -31,6 +31,7 @@ import yaml
 from .camera import PinholeCamera
 from .controllers import ControllerConfig
 from .estimation import EstimatorConfig
+from .mount import MountConfig
 from .p3dx import VelocityLimits
 from .ranges import RANGES
 from .switching import PolicyConfig
@@ -66,7 +67,7 @@ def default_params_path() -> Path | None:
 
 
 SECTIONS = {'controller': ControllerConfig, 'policy': PolicyConfig,
-            'estimator': EstimatorConfig}
+            'estimator': EstimatorConfig, 'mount': MountConfig}
 
 
 def _register_matcher() -> None:
@@ -95,11 +96,12 @@ NODES: dict[str, tuple[tuple[str, ...], dict[str, tuple[Any, Optional[tuple]]]]]
     'feature_matcher': (('matcher',), {
         'target_image_path': ('', None), 'best_effort_input': (False, None),
         'image_transport': ('raw', None)}),
-    'model_estimator': (('estimator',), {
+    'model_estimator': (('estimator', 'mount'), {
         **{f'camera.{k}': (getattr(_CAM, k), None)
            for k in ('alpha_x', 'alpha_y', 'cx', 'cy', 'width', 'height')},
+        'camera.distortion_model': ('', None), 'camera.d': ([0.0], None),
         'debug_image_max_hz': (5.0, (0.0, 1000.0)), 'image_transport': ('raw', None)}),
-    'switching_controller': (('controller', 'policy'), {
+    'switching_controller': (('controller', 'policy', 'mount'), {
         'camera.alpha_x': (500.0, (1.0, 1e5)), 'use_stamped': (False, None),
         'autostart': (False, None), 'watchdog_timeout_s': (0.5, (0.01, 60.0)),
         **{f'limits.{k}': (float(getattr(_LIM, k)), (1e-3, 100.0))

@@ -54,6 +54,10 @@ RANGES: dict[str, tuple[float, float]] = {
     'matcher.orb_fast_threshold': (1, 255),
     'matcher.sift_contrast_threshold': (1e-4, 0.99),
     'matcher.track_frames': (0, 100000), 'matcher.track_min_fraction': (0.0, 1.0),
+    # the camera on the base (core.mount): a mount beyond these is not a wheeled robot's
+    'mount.forward_m': (-2.0, 2.0), 'mount.left_m': (-1.0, 1.0),
+    'mount.height_m': (0.01, 5.0), 'mount.roll_deg': (-45.0, 45.0),
+    'mount.pitch_deg': (-60.0, 60.0), 'mount.yaw_deg': (-45.0, 45.0),
 }
 
 

@@ -33,7 +33,7 @@ class Doc:
     choices: Optional[tuple[str, ...]] = None
 
 
-_C, _P, _E, _M = 'controller.', 'policy.', 'estimator.', 'matcher.'
+_C, _P, _E, _M, _T = 'controller.', 'policy.', 'estimator.', 'matcher.', 'mount.'
 
 #: dotted parameter name -> its documentation. Every field of every section has one entry.
 DOCS: dict[str, Doc] = {
@@ -168,6 +168,18 @@ DOCS: dict[str, Doc] = {
                                  'before the next detection (0: detect in every frame)'),
     _M + 'track_min_fraction': Doc('', "detect sooner when fewer than this fraction of the "
                                        "detection's matches are still tracked"),
+    # -- mount: the camera on the base (core/mount.py; REP 103 base_link, URDF rpy)
+    _T + 'forward_m': Doc('m', "the optical centre's offset ahead of the wheel axle "
+                               '(base_link x): the controller\'s kinematics'),
+    _T + 'left_m': Doc('m', "the optical centre's offset to the left of the axle midpoint "
+                            '(base_link y)'),
+    _T + 'height_m': Doc('m', 'the optical centre above the floor (the simulator; planar '
+                              'motion does not need it)'),
+    _T + 'roll_deg': Doc('deg', "camera_link's roll about base_link x (URDF rpy): matched "
+                                'points are rotated into a level camera'),
+    _T + 'pitch_deg': Doc('deg', "camera_link's pitch about y, positive looking down (URDF "
+                                 'rpy)'),
+    _T + 'yaw_deg': Doc('deg', "camera_link's yaw about z, positive looking left (URDF rpy)"),
 }
 
 

@@ -61,7 +61,8 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('switching_controller', **kwargs)
-        self.params = SectionParams(self, ['controller', 'policy'], on_change=self._on_params)
+        self.params = SectionParams(self, ['controller', 'policy', 'mount'],
+                                    on_change=self._on_params)
         self.alpha_x = float(declare_with_descriptor(
             self, 'camera.alpha_x', 500.0,
             'fallback focal length (px) used until camera/camera_info is received',

@@ -2,9 +2,18 @@
 
 Subscribes ``two_view/matches`` (drop-oldest) and ``camera/camera_info``; publishes
 ``two_view/geometry`` (Float64MultiArray, ``layouts`` geometry layout v1) whose stamp field is
-the source image's stamp (the matches' header). Intrinsics come from camera_info when it is
-published, from the ``camera.alpha_x / alpha_y / cx / cy / width / height`` parameters until
-then. Estimator settings are the ``estimator.*`` parameters of the params YAML.
+the source image's stamp (the matches' header). Intrinsics and the lens come from camera_info
+when it is published, from the ``camera.alpha_x / alpha_y / cx / cy / width / height`` and
+``camera.distortion_model / d`` parameters until then; a camera_info that changes applies from
+the next frame, and is logged. Estimator settings are the ``estimator.*`` parameters of the
+params YAML, the camera's pose on the base the ``mount.*`` ones.
+
+``two_view/matches`` carries RAW pixels (as the camera delivered them); this node undistorts
+them and rotates them into the virtual level camera (``core.lens.Optics``) before F and H,
+so ``two_view/geometry`` is in the virtual camera's centred pixels. A lens it cannot use (an
+unknown ``distortion_model``, a wrong coefficient count), from camera_info or parameters, is
+refused by name: the diagnostics say ERROR, and every frame's geometry is invalid with that
+reason until a good camera_info arrives, so the controller never drives on it.
 
 Every well-formed matches message yields one geometry message, valid or not (the reason is
 in the layout), so the controller always sees each frame; a malformed cloud is logged,
@@ -31,6 +40,8 @@ from ..core import params
 from ..core.camera import PinholeCamera
 from ..core.debug_view import draw_debug_image
 from ..core.estimation import TwoViewEstimator
+from ..core.geometry_types import TwoViewGeometry
+from ..core.lens import Lens, LensError, optics_for
 from . import conversions as conv
 from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
                      run_node, transient_local_qos)
@@ -53,14 +64,29 @@ def declare_camera_params(node: Node) -> PinholeCamera:
                          float(vals['cy']), int(vals['width']), int(vals['height']))
 
 
+def declare_lens_params(node: Node) -> tuple[str, list[float]]:
+    """The ``camera.distortion_model`` and ``camera.d`` fallback lens (until camera_info)."""
+    model = declare_with_descriptor(
+        node, 'camera.distortion_model', '', "fallback lens model used until "
+        "camera/camera_info is received: '' (none), plumb_bob, rational_polynomial or "
+        'equidistant')
+    d = declare_with_descriptor(
+        node, 'camera.d', [0.0], 'fallback distortion coefficients (5 for plumb_bob, 8 for '
+        'rational_polynomial, 4 for equidistant; all zero: none)')
+    return str(model), [float(v) for v in d]
+
+
 class EstimatorNode(Node):
     """Thin shell over ``core.estimation.TwoViewEstimator``."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('model_estimator', **kwargs)
-        self.params = SectionParams(self, ['estimator'], on_change=self._on_params)
+        self.params = SectionParams(self, ['estimator', 'mount'], on_change=self._on_params)
         self.camera = declare_camera_params(self)
         self.camera_from_info = False
+        model, d = declare_lens_params(self)
+        self.lens: Lens = Lens()
+        self.lens_error = ''  # why the lens in force was refused ('' when it is in use)
         self.debug_max_hz = float(declare_with_descriptor(
             self, 'debug_image_max_hz', 5.0, 'most two_view/debug_image frames per second of '
             'image time, drawn only while subscribed (0: never)', (0.0, 1000.0)))
@@ -72,26 +98,60 @@ class EstimatorNode(Node):
                              f'got {self.debug_transport!r}')
         self.diag = Diagnostics(self)
         self.debug = DebugView(self)
-        self.estimator = TwoViewEstimator(self.camera, self.params.configs()['estimator'])
+        self._set_lens(model, d, 'parameters')
+        self.estimator = self._make_estimator(self.params.configs())
         self.pub = self.create_publisher(Float64MultiArray, 'two_view/geometry',
                                          latest_only_qos())
         self.create_subscription(PointCloud2, 'two_view/matches', self._on_matches,
                                  latest_only_qos())
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info,
                                  latest_only_qos())
-        self.diag.set_state(Diagnostics.OK, 'waiting for matches (intrinsics from parameters)')
+        if not self.lens_error:
+            self.diag.set_state(Diagnostics.OK,
+                                'waiting for matches (intrinsics from parameters)')
+
+    def _make_estimator(self, configs: dict) -> TwoViewEstimator:
+        return TwoViewEstimator(self.camera, configs['estimator'],
+                                optics_for(self.camera.K, self.lens, configs['mount']))
 
     def _on_params(self, flat: dict) -> None:
-        self.estimator = TwoViewEstimator(self.camera, params.build('estimator', flat))
+        self.estimator = self._make_estimator(
+            {'estimator': params.build('estimator', flat), 'mount': params.build('mount', flat)})
+
+    def _set_lens(self, model: str, d: list, source: str) -> bool:
+        """Use the lens ``(model, d)`` if it is one (True); else refuse it by name: ERROR on
+        the diagnostics, and no geometry until a good one arrives."""
+        try:
+            lens = Lens.from_camera_info(model, d)
+        except LensError as exc:
+            err = f'{source}: {exc}'
+            if err != self.lens_error:
+                self.get_logger().error(f'lens refused, no geometry until a good camera_info: '
+                                        f'{err}')
+            self.lens_error = err
+            self.diag.count('rejected_lens')
+            self.diag.set_state(Diagnostics.ERROR, f'lens refused: {err}')
+            return False
+        if self.lens_error:
+            self.diag.set_state(Diagnostics.OK, f'lens from {source}: {lens}')
+        elif lens != self.lens:
+            self.get_logger().info(f'lens from {source}: {lens}')
+        self.lens, self.lens_error = lens, ''
+        return True
 
     def _on_info(self, msg: CameraInfo) -> None:
         cam = self.diag.decode(conv.camera_info_to_camera, msg, 'camera_info')
         if cam is None:
             return
-        if cam != self.camera or not self.camera_from_info:
+        lens_before = self.lens
+        if not self._set_lens(str(msg.distortion_model), list(msg.d), 'camera_info'):
+            return
+        if cam != self.camera or not self.camera_from_info or self.lens != lens_before:
             self.get_logger().info(f'intrinsics from camera_info: {cam}')
             self.camera, self.camera_from_info = cam, True
-            self.estimator = TwoViewEstimator(cam, self.estimator.config)
+            self.estimator = TwoViewEstimator(cam, self.estimator.config,
+                                              optics_for(cam.K, self.lens,
+                                                         self.params.configs()['mount']))
 
     def _on_matches(self, msg: PointCloud2) -> None:
         dec = self.diag.decode(conv.matches_from_msg, msg, 'matches')
@@ -99,7 +159,11 @@ class EstimatorNode(Node):
             return
         cur, tgt, _ = dec
         stamp = conv.stamp_to_sec(msg.header.stamp)
-        g = self.estimator(cur, tgt, stamp)
+        if self.lens_error:  # no model from a lens that cannot be used
+            g = TwoViewGeometry(stamp=stamp, n_matches=len(cur),
+                                reason=f'lens refused: {self.lens_error}')
+        else:
+            g = self.estimator(cur, tgt, stamp)
         self.diag.count('frames')
         if not (g.f_valid or g.h_valid):
             self.diag.count('frames_without_model')
