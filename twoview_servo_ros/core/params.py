@@ -106,11 +106,13 @@ NODES: dict[str, tuple[tuple[str, ...], dict[str, tuple[Any, Optional[tuple]]]]]
         'autostart': (False, None), 'watchdog_timeout_s': (0.5, (0.01, 60.0)),
         **{f'limits.{k}': (float(getattr(_LIM, k)), (1e-3, 100.0))
            for k in ('v_max', 'w_max', 'a_max', 'alpha_max')}}),
-    'p3dx_sim': ((), {
+    'p3dx_sim': (('mount',), {
         'scene': ('mixed', None), 'seed': (0, (0, 2**31 - 1)),
         'camera_rate_hz': (10.0, (0.1, 1000.0)), 'physics_hz': (240.0, (10.0, 10000.0)),
         'camera.width': (640, (16, 4096)), 'camera.height': (480, (16, 4096)),
-        'camera.hfov_deg': (60.0, (1.0, 179.0)), 'start_x': (1.0, None),
+        'camera.hfov_deg': (60.0, (1.0, 179.0)), 'camera.distortion_model': ('', None),
+        'camera.d': ([0.0], None), 'base.time_constant_s': (0.0, (0.0, 10.0)),
+        'base.slip_sigma': (0.0, (0.0, 0.5)), 'start_x': (1.0, None),
         'start_z': (-3.0, None), 'start_phi_deg': (0.0, None), 'lockstep': (False, None),
         'lockstep_timeout_s': (2.0, (0.001, 3600.0)), 'use_egl': (False, None),
         'image_profile': ('clean', None)}),
@@ -270,17 +272,22 @@ def _unknown(name: str, known: Iterable[str], where: str) -> str:
 # Reading files
 
 
-def read_params_document(path: str | Path) -> dict[str, dict[str, Any]]:
+def read_params_document(path: str | Path | dict) -> dict[str, dict[str, Any]]:
     """A params file, checked: ``{'/**' or node name: {dotted name: value}}``.
 
     Raises :class:`ParamsError` for an unreadable file, an unknown node section, a key other
     than ``ros__parameters``, an unknown parameter or a wrong type (all of them, joined).
+    ``path`` may also be a document already read (a dict, as ``yaml.safe_load`` gives it,
+    e.g. a rig's overlay): it is checked the same way.
     """
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ParamsError(f'cannot read params file {path}: {exc}') from exc
+    if isinstance(path, dict):
+        doc, path = path, '<overlay>'
+    else:
+        try:
+            with open(path) as f:
+                doc = yaml.safe_load(f) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ParamsError(f'cannot read params file {path}: {exc}') from exc
     if not isinstance(doc, dict):
         raise ParamsError(f'params file {path}: the top level must be a mapping')
     valid_sections = [WILDCARD] + ['/' + n for n in NODES]
@@ -346,7 +353,7 @@ def overlay_files(path: str | Path | None) -> list[Path]:
     return files
 
 
-def load_node_params(node: str, paths: Sequence[str | Path]) -> dict[str, Any]:
+def load_node_params(node: str, paths: Sequence[str | Path | dict]) -> dict[str, Any]:
     """What ``node`` gets from ``--params-file`` of each path in turn (ROS 2's precedence).
 
     rcl keeps the ``/**`` values and the node's own values apart and lets the node's own win;
@@ -364,12 +371,17 @@ def load_node_params(node: str, paths: Sequence[str | Path]) -> dict[str, Any]:
     return {k: v for k, v in {**wild, **own}.items() if k in mine}
 
 
-def node_configs(path: str | Path | None = None) -> tuple[dict[str, Any], VelocityLimits]:
+def node_configs(path: str | Path | None = None, under: Optional[dict] = None
+                 ) -> tuple[dict[str, Any], VelocityLimits]:
     """The section configs as each owning node would build them, and the velocity limits.
 
-    ``path`` is an overlay on the package defaults (None: the defaults alone).
+    ``path`` is an overlay on the package defaults (None: the defaults alone); ``under``, a
+    params document (``{'/**': {'ros__parameters': ...}}``, a rig's), lies between the two:
+    it changes the defaults, and the file still overrides it.
     """
-    files = overlay_files(path)
+    files: list = overlay_files(path)
+    if under:
+        files.insert(1 if default_params_path() is not None else 0, under)
     configs = {}
     ctrl: dict[str, Any] = {}
     for section in SECTIONS:

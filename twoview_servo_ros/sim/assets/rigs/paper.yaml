@@ -1,0 +1,8 @@
+# The paper's Pioneer P3-DX (section 7.2): 480x240 images of a 60 deg camera, level on top of
+# the robot (0.5 m), a 0.75 Hz loop, each frame 100 ms late.
+camera: {width: 480, height: 240, hfov_deg: 60.0, distortion_model: '', d: []}
+mount: {forward_m: 0.0, left_m: 0.0, height_m: 0.50, roll_deg: 0.0, pitch_deg: 0.0,
+        yaw_deg: 0.0}
+clock: {camera_hz: 0.75, latency_s: 0.10, detect_s: 0.0, track_s: 0.0}
+base: {time_constant_s: 0.0, slip_sigma: 0.0}
+image_profile: clean
