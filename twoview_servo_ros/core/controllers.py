@@ -10,6 +10,19 @@ input it would need, and the desired value ``D' = y + (nu - dD/dt) / k`` makes i
 return exactly (v, w). The difference ``D' - D`` is an offset on its desired trajectory; once it
 becomes active, the offset fades out with a half-cosine over ``blend_s`` (zero slope at the
 switch, so (v, w) is continuous, and zero at the end, so the final values are the paper's).
+
+The camera off the axle (``offset = (l, s)``, metres forward and left of the axle midpoint in
+``base_link``, the camera level and looking along the heading; ``core.mount``): eq. 2 moves
+the base, and the camera centre ``c = b + l h(phi) + s left(phi)``, with the heading
+``h = (-sin phi, cos phi)`` and the left ``left = (-cos phi, -sin phi)`` of the paper frame,
+moves with ``dc/dt = (v - s w) h + l w left`` (``dh/dphi = left``, ``dleft/dphi = -h``): a
+forward speed ``v - s w`` and a sideways (left) speed ``l w``. The two-view models (eq. 3,
+7-9) are the camera's, so each law's outputs obey ``dy/dt = L (v - s w, w) + J_left l w``,
+``L`` Table 1's matrix and ``J_left`` the outputs' derivative for a sideways camera motion at
+fixed heading: ``dy/dt = L N (v, w)`` with ``N = [[1, -s + l q0], [0, 1 + l q1]]`` and
+``q = L^-1 J_left`` (the laws' docstrings). The target image was taken with the same mount
+at the goal, so the goal base pose is ``(x, z) = (s, -l)``, heading 0, in the target
+camera's frame, and reaching the taught camera pose is reaching the taught base pose.
 """
 from __future__ import annotations
 
@@ -45,6 +58,49 @@ FOCAL_MAX_TILT = (0.1, 0.2)
 # does, so it takes the same frames as evidence: in the rendered general scene the rest left
 # runs parked 2-3 cm off and timing out (README, Results).
 SCALE_MAX_TILT = FOCAL_MAX_TILT
+
+
+Offset = tuple[float, float]
+NO_OFFSET: Offset = (0.0, 0.0)
+
+
+def check_offset(offset: Offset) -> Offset:
+    """``(forward_m, left_m)`` as floats, checked finite."""
+    l, s = (float(q) for q in offset)
+    if not (math.isfinite(l) and math.isfinite(s)):
+        raise ValueError(f'the camera offset must be finite, got {offset!r}')
+    return l, s
+
+
+def camera_to_goal_base(pose: tuple[float, float, float], offset: Offset
+                        ) -> tuple[float, float, float]:
+    """The camera pose ``(x, z, phi)`` in the target camera's frame -> the base pose in the
+    goal-base frame (origin at the goal base pose ``(s, -l)``, heading 0; the axes are the
+    target camera's, which looks along the goal heading), same units as ``offset`` (m).
+
+    ``b = c - l h(phi) - s left(phi) - (s, -l)``: with ``h = (-sin, cos)`` and
+    ``left = (-cos, -sin)``, ``xb = xc + l sin phi + s cos phi - s`` and
+    ``zb = zc - l cos phi + s sin phi + l``; the heading is the camera's (a rigid mount).
+    The zero offset returns the pose unchanged (bit for bit).
+    """
+    l, s = offset
+    if l == 0.0 and s == 0.0:
+        return pose
+    x, z, phi = pose
+    c, n = math.cos(phi), math.sin(phi)
+    return x + l * n + s * c - s, z - l * c + s * n + l, phi
+
+
+def goal_base_to_camera(pose: tuple[float, float, float], offset: Offset
+                        ) -> tuple[float, float, float]:
+    """The inverse of :func:`camera_to_goal_base`: the base pose in the goal-base frame ->
+    the camera pose in the target camera's frame."""
+    l, s = offset
+    if l == 0.0 and s == 0.0:
+        return pose
+    x, z, phi = pose
+    c, n = math.cos(phi), math.sin(phi)
+    return x - l * n - s * c + s, z + l * c - s * n - l, phi
 
 
 @dataclass(frozen=True)
@@ -156,9 +212,15 @@ class Measurement:
 
 
 class _Tracker:
-    """Shared machinery: nu = dD/dt - k (y - D) with an offset that keeps continuity."""
+    """Shared machinery: nu = dD/dt - k (y - D) with an offset that keeps continuity.
 
-    def __init__(self, gains: tuple[float, float], blend_s: float):
+    ``camera_offset``: the camera centre's ``(forward_m, left_m)`` on the base (the module
+    docstring); it changes the laws' decoupling matrix, not the tracking.
+    """
+
+    def __init__(self, gains: tuple[float, float], blend_s: float,
+                 camera_offset: Offset = NO_OFFSET):
+        self.camera_offset = check_offset(camera_offset)
         self.k = np.array(gains, float)
         self.blend_s = blend_s
         self.offset = np.zeros(2)
@@ -182,8 +244,8 @@ class _Tracker:
     def align(self, t: float, m: Measurement, v: float, w: float) -> None:
         """Set the offset so that this law would command (v, w) now (inactive controller)."""
         D, dD = self.nominal(t, m)
-        # invert the law as compute() applies it (the damped epipolar inverse included), so
-        # that compute() returns exactly (v, w) at this measurement
+        # invert the law as compute() applies it (the damped epipolar inverse and the camera
+        # offset's N^-1 included), so that compute() returns exactly (v, w) here
         nu, *_ = np.linalg.lstsq(self.Linv(m), np.array([v, w]), rcond=None)
         D_req = self.outputs(m) + (nu - dD) / self.k
         off = D_req - D
@@ -202,10 +264,14 @@ class _Tracker:
 
 
 class EpipolarController(_Tracker):
-    """Table 1, left: outputs (e_cx, e_tx), v = -rho cos^2(psi) nu_t / (alpha sin(phi - psi))."""
+    """Table 1, left: outputs (e_cx, e_tx), v = -rho cos^2(psi) nu_t / (alpha sin(phi - psi)).
 
-    def __init__(self, config: ControllerConfig, alpha_x: float):
-        super().__init__((config.k_c, config.k_t), config.blend_s)
+    With the camera off the axle (``camera_offset = (l, s)``, the module docstring) the
+    outputs are the camera's: ``dy/dt = L (v - s w, w) + J_left l w`` (:meth:`L`)."""
+
+    def __init__(self, config: ControllerConfig, alpha_x: float,
+                 camera_offset: Offset = NO_OFFSET):
+        super().__init__((config.k_c, config.k_t), config.blend_s, camera_offset)
         self.cfg = config
         self.alpha = alpha_x
         self.rho = -abs(config.rho)  # the sign of z: the target is ahead
@@ -225,10 +291,28 @@ class EpipolarController(_Tracker):
         return math.atan(m.e_cx / self.alpha), -math.atan(m.e_tx / self.alpha)
 
     def L(self, m: Measurement) -> np.ndarray:
+        """d(e_cx, e_tx)/dt = L (v, w): Table 1's L_F, times N for a camera off the axle.
+
+        Table 1 (from eq. 2 and eq. 3, ``rho`` the signed distance, here the configured
+        constant or H's, in place of the unknown one): a forward camera speed ``u`` turns
+        the bearing at ``dpsi/dt = u sin(phi - psi) / rho``, and at fixed heading both
+        outputs depend on the position only through ``psi`` (eq. 3). A sideways (left) speed
+        ``q`` (the left direction ``(-cos phi, -sin phi)``, and ``x = -rho sin psi``,
+        ``z = rho cos psi``) turns it at ``q cos(phi - psi) / rho``, so
+        ``J_left = (-alpha / (rho cos(phi - psi)), -alpha cos(phi - psi) / (rho cos^2 psi))
+        = cot(phi - psi) L[:, 0]``: ``q = L^-1 J_left = (cot(phi - psi), 0)``, free of
+        ``rho``, and ``L_eff = L N`` with ``N = [[1, -s + l cot(phi - psi)], [0, 1]]``. The
+        camera's sideways motion reads as forward motion to the epipoles; ``det N = 1``, so
+        ``L_eff`` is singular where ``L_F`` is (``e_cx = 0``) and nowhere else.
+        """
         a = self.alpha
         d, psi = self.angles(m)
         s, c2, cp2 = math.sin(d), math.cos(d) ** 2, math.cos(psi) ** 2
-        return np.array([[-a * s / (self.rho * c2), a / c2], [-a * s / (self.rho * cp2), 0.0]])
+        L0 = np.array([[-a * s / (self.rho * c2), a / c2], [-a * s / (self.rho * cp2), 0.0]])
+        l, off_s = self.camera_offset
+        if l == 0.0 and off_s == 0.0:
+            return L0
+        return L0 @ np.array([[1.0, -off_s + l * math.cos(d) / s], [0.0, 1.0]])
 
     def nominal(self, t: float, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
         D, dD = self.traj(t)
@@ -245,13 +329,22 @@ class EpipolarController(_Tracker):
         through infinity), with eps = sin(atan(e_singular_px / alpha_x)) applied while
         |sin(phi - psi)| < 10 eps (the damping also slows the approach along the line of sight
         at the end, where the epipoles degenerate); beyond, it is the exact law of Table 1.
+
+        A camera off the axle (:meth:`L`): ``L_eff^-1 = N^-1 L_F^-1`` with
+        ``N^-1 = [[1, s - l cot(phi - psi)], [0, 1]]``, so ``w`` is Table 1's and ``v`` gains
+        ``(s - l cot(phi - psi)) w``; ``cot = cos(phi - psi) / sin(phi - psi)`` takes the same
+        damped ``1 / sin``, so ``v`` stays bounded through ``e_cx = 0`` here too.
         """
         d, psi = self.angles(m)
         s = math.sin(d)
         eps = math.sin(math.atan(self.cfg.e_singular_px / self.alpha))
         inv_s = s / (s * s + eps * eps) if abs(s) < 10 * eps else 1.0 / s
         cp2 = math.cos(psi) ** 2
-        return np.array([[0.0, -self.rho * cp2 * inv_s], [math.cos(d) ** 2, -cp2]]) / self.alpha
+        Li = np.array([[0.0, -self.rho * cp2 * inv_s], [math.cos(d) ** 2, -cp2]]) / self.alpha
+        l, off_s = self.camera_offset
+        if l == 0.0 and off_s == 0.0:
+            return Li
+        return np.array([[1.0, off_s - l * math.cos(d) * inv_s], [0.0, 1.0]]) @ Li
 
     def compute(self, t: float, m: Measurement) -> tuple[float, float]:
         v, w = self.Linv(m) @ self.nu(t, m)
@@ -259,10 +352,14 @@ class EpipolarController(_Tracker):
 
 
 class HomographyController(_Tracker):
-    """Table 1, right: outputs (h13, h33), v = d/n_z (h13 nu_13 / (a^2 h33) + nu_33)."""
+    """Table 1, right: outputs (h13, h33), v = d/n_z (h13 nu_13 / (a^2 h33) + nu_33).
 
-    def __init__(self, config: ControllerConfig, alpha_x: float):
-        super().__init__((config.k_13, config.k_33), config.blend_s)
+    With the camera off the axle (``camera_offset = (l, s)``, the module docstring) the
+    outputs are the camera's: ``dy/dt = L (v - s w, w) + J_left l w`` (:meth:`L`)."""
+
+    def __init__(self, config: ControllerConfig, alpha_x: float,
+                 camera_offset: Offset = NO_OFFSET):
+        super().__init__((config.k_13, config.k_33), config.blend_s, camera_offset)
         self.cfg = config
         self.alpha = alpha_x
         self.focal_scale = 1.0  # alpha_true / alpha_x in use (the paper's: 1); see law_alpha
@@ -306,8 +403,21 @@ class HomographyController(_Tracker):
         return np.array([m.h13, m.h33])
 
     def L(self, m: Measurement) -> np.ndarray:
+        """d(h13, h33)/dt = L (v, w): Table 1's L_H, times N for a camera off the axle.
+
+        Eq. 9 with ``k = n_z / d_pi`` (the configured ``1 / d_over_nz``): a sideways (left)
+        camera motion ``q (-cos phi, -sin phi)`` at fixed heading changes
+        ``x cos phi + z sin phi`` by ``-q`` and ``-x sin phi + z cos phi`` not at all, so
+        ``J_left = (-alpha k, 0)``, ``q = L_H^-1 J_left = (-h13 / (alpha h33), -k / h33)``
+        and ``L_eff = L_H N``, ``N = [[1, -s - l h13 / (alpha h33)], [0, 1 - l k / h33]]``:
+        ``L_eff = [[0, alpha (h33 - l k)], [k, -h13 / alpha - s k]]``.
+        """
         a, k = self.alpha, 1.0 / self.cfg.d_over_nz
-        return np.array([[0.0, a * m.h33], [k, -m.h13 / a]])
+        L0 = np.array([[0.0, a * m.h33], [k, -m.h13 / a]])
+        l, s = self.camera_offset
+        if l == 0.0 and s == 0.0:
+            return L0
+        return L0 @ np.array([[1.0, -s - l * m.h13 / (a * m.h33)], [0.0, 1.0 - l * k / m.h33]])
 
     def nominal(self, t: float, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
         tr = self.traj
@@ -328,9 +438,20 @@ class HomographyController(_Tracker):
                     and abs(m.h33 - 1.0) < c.converge_h33)
 
     def Linv(self, m: Measurement) -> np.ndarray:
-        """L_H^-1 of Table 1, shape (2, 2)."""
+        """L_H^-1 of Table 1, shape (2, 2); ``N^-1 L_H^-1`` for a camera off the axle.
+
+        ``N^-1 = [[1, -N01 / N11], [0, 1 / N11]]`` (:meth:`L`): ``w = nu_13 / (alpha (h33 -
+        l k))`` and ``v = d/n_z nu_33 + (d/n_z h13 / alpha + s) w``. ``h33 - l k`` keeps the
+        sign of ``h33 > 0`` for a camera ahead of the axle (``l >= 0``) and a plane ahead
+        (``k < 0``); one behind the axle makes it vanish where ``h33 = l k``.
+        """
         a, g = self.alpha, self.cfg.d_over_nz
-        return np.array([[g * m.h13 / (a * a * m.h33), g], [1.0 / (a * m.h33), 0.0]])
+        Li = np.array([[g * m.h13 / (a * a * m.h33), g], [1.0 / (a * m.h33), 0.0]])
+        l, s = self.camera_offset
+        if l == 0.0 and s == 0.0:
+            return Li
+        n01, n11 = -s - l * m.h13 / (a * m.h33), 1.0 - l / (g * m.h33)
+        return np.array([[1.0, -n01 / n11], [0.0, 1.0 / n11]]) @ Li
 
     def compute(self, t: float, m: Measurement) -> tuple[float, float]:
         v, w = self.Linv(m) @ self.nu(t, m)
@@ -362,10 +483,21 @@ class PoseHomographyController(HomographyController):
     changes the speed, not the goal; one that slows it is corrected (:meth:`_use_scale`).
     Continuity at a switch: an offset on (v, w) fades out over ``blend_s`` like the offsets of
     the trackers.
+
+    A camera off the axle (``camera_offset = (l, s)``, the module docstring): H gives the
+    camera's pose in the target camera's frame, the law and the verdict are about the base,
+    and only the base is a unicycle (the camera also moves sideways, ``l w``). So the
+    observer's state is the BASE pose in the goal-base frame (origin at the goal base pose
+    ``(s, -l)``, heading 0; :func:`camera_to_goal_base`): it predicts with eq. 2 and is
+    corrected by H's camera pose converted to it, and the posture law and :meth:`at_goal` act
+    on it. The conversion is in metres (``l``, ``s``), so H's position is in metres of the
+    plane distance in use (:attr:`d`), and a new distance rescales the camera's position, not
+    the base's (:meth:`observe`).
     """
 
-    def __init__(self, config: ControllerConfig, alpha_x: float):
-        super().__init__(config, alpha_x)
+    def __init__(self, config: ControllerConfig, alpha_x: float,
+                 camera_offset: Offset = NO_OFFSET):
+        super().__init__(config, alpha_x, camera_offset)
         self.u_offset = np.zeros(2)
         self._obs: Optional[tuple[float, float, float]] = None
         self._obs_t: Optional[float] = None
@@ -376,7 +508,7 @@ class PoseHomographyController(HomographyController):
         # d_pi / n_z in use: the configured prior, then the estimate from the commanded motion
         # (core.scale): always with scale_online, else once it is scale_band farther (_use_scale)
         self.d = config.d_over_nz
-        self.scale = PlaneScaleEstimator(config.d_over_nz)
+        self.scale = PlaneScaleEstimator(config.d_over_nz, offset=self.camera_offset)
         self._scale_latched = config.scale_online
 
     def observe(self, t: float, m: Measurement, v: float, w: float,
@@ -390,28 +522,36 @@ class PoseHomographyController(HomographyController):
         no ground truth enters; the correction gains (``pose_filter_xz``, ``pose_filter_phi``)
         average the per-frame noise of the pose from H (a few cm laterally at sigma = 1 px)
         without lagging behind the motion. Without a valid H it only predicts.
+
+        The state is the base pose in the goal-base frame (the class docstring): eq. 2 is the
+        base's kinematics exactly, H's camera pose is converted to it, and the plane-distance
+        estimate is fed the camera's position (what H measures) and the camera's
+        dead-reckoned motion (``w`` too: :meth:`core.scale.PlaneScaleEstimator.predict`).
         """
         c = self.cfg
+        off = self.camera_offset
         if self._obs_t is not None and self._obs is not None and 0.0 < t - self._obs_t <= 1.0:
             dt = t - self._obs_t
             x, z, phi = self._obs
             self._obs = (x - math.sin(phi) * v * dt, z + math.cos(phi) * v * dt, phi + w * dt)
-        self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan)
+        self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan, w)
         self._obs_t = t
         if not m.h_valid:
             return
         self._update_focal(m)
-        meas = self._measure_pose(m, structure)
+        meas = self._measure_pose(m, structure)  # the camera's, in the target camera's frame
         if not all(math.isfinite(q) for q in meas):
             return
         if self._facing(m, SCALE_MAX_TILT):
             d = self._use_scale(self.scale.update(t, (meas[0] / self.d, meas[1] / self.d)))
-            if d != self.d:  # the observer's position is in units of the scale in use
+            if d != self.d:  # the camera's position is in units of the scale in use
                 k = d / self.d
                 meas = (meas[0] * k, meas[1] * k, meas[2])
-                if self._obs is not None:
-                    self._obs = (self._obs[0] * k, self._obs[1] * k, self._obs[2])
+                if self._obs is not None:  # rescale the camera's position, not the offset
+                    cx, cz, cp = goal_base_to_camera(self._obs, off)
+                    self._obs = camera_to_goal_base((cx * k, cz * k, cp), off)
                 self.d = d
+        meas = camera_to_goal_base(meas, off)
         if self._obs is None:
             self._obs = meas
             return
@@ -454,6 +594,11 @@ class PoseHomographyController(HomographyController):
           (:attr:`fade_m`).
         Both sources are better conditioned than ``h31`` where they are used, so the lateral
         position inherits a smaller heading error (README, Results: the synthetic sweep).
+
+        Returns the CAMERA's pose in the target camera's frame (metres of the distance in
+        use): the distances above are the camera's from the target camera, and the
+        translation term of ``h13`` is the camera's position, so the observer's base pose is
+        converted back to the camera's for it (:func:`goal_base_to_camera`).
         """
         c = self.cfg
         a = self.law_alpha
@@ -463,7 +608,7 @@ class PoseHomographyController(HomographyController):
             if wgt > 0:
                 phi += wgt * wrap_angle(math.atan(m.e_cx / a) - math.atan(m.e_tx / a) - phi)
         if c.pose_phi_h13 and self._obs is not None:
-            ox, oz, op = self._obs
+            ox, oz, op = goal_base_to_camera(self._obs, self.camera_offset)
             e2, e02 = ox * ox + oz * oz, self.fade_m ** 2
             s13 = m.h13 / a - (ox * math.cos(op) + oz * math.sin(op)) / self.d
             phi += e02 / (e2 + e02) * wrap_angle(math.asin(min(max(s13, -1.0), 1.0)) - phi)
@@ -550,9 +695,11 @@ class PoseHomographyController(HomographyController):
         return self.cfg.pose_e0 * max(abs(self.cfg.d_over_nz), abs(self.d))
 
     def pose(self, m: Measurement) -> tuple[float, float, float]:
+        """The base pose in the goal-base frame: the observer's, else this frame's from H."""
         if self._obs is not None:
             return self._obs
-        return pose_from_homography(m.H, self.law_alpha, self.d)
+        return camera_to_goal_base(pose_from_homography(m.H, self.law_alpha, self.d),
+                                   self.camera_offset)
 
     @property
     def law_alpha(self) -> float:
@@ -646,11 +793,13 @@ class PoseHomographyController(HomographyController):
 
     @property
     def pose_estimate(self) -> Optional[tuple[float, float, float]]:
-        """The observer's pose (x, z, phi) in the target frame (m, m, rad), None before H."""
+        """The observer's pose (x, z, phi) of the BASE in the goal-base frame (m, m, rad):
+        the target frame for a camera on the axle, else the frame at the goal base pose
+        ``(s, -l)`` with the target camera's axes (the class docstring); None before H."""
         return self._obs
 
     def at_goal(self, tau: float, m: Measurement, scale: float = 1.0) -> bool:
-        """The observed pose (from the images) within the convergence tolerances (times
+        """The observed base pose (from the images) within the convergence tolerances (times
         ``scale``); the pose law needs no clock."""
         if self._obs is None:
             return False

@@ -18,6 +18,12 @@ frames seen, with exponential forgetting (H may lock onto another plane later in
 regularised towards the configured prior with the weight of ``prior_m2`` square metres of
 motion spread: until the robot has moved about a metre the prior holds. No ground truth enters: the
 command is what the controller sent, ``u`` and ``phi`` come from the images.
+
+H measures the CAMERA's position, so ``r`` must be the camera's displacement: with the optical
+centre ``offset = (l, s)`` metres forward and left of the axle (``core.controllers``), the
+camera moves at ``(v - s w) h(phi) + l w left(phi)``, ``h = (-sin phi, cos phi)``,
+``left = (-cos phi, -sin phi)``; the base's ``v h(phi)`` alone would leave the turning part of
+the camera's motion in ``u`` unexplained (a bias wherever the path turns).
 """
 from __future__ import annotations
 
@@ -41,11 +47,12 @@ class PlaneScaleEstimator:
     ``prior``: the configured ``d_over_nz`` (negative); ``prior_m2``: its weight, as the
     spread of dead-reckoned positions (m^2) it counts for; ``memory_s``: the time
     constant of the forgetting; ``bounds``: the estimate is kept within ``[prior * hi,
-    prior * lo]`` (a factor ``1/ratio`` .. ``ratio`` of the prior).
+    prior * lo]`` (a factor ``1/ratio`` .. ``ratio`` of the prior); ``offset``: the camera
+    centre's ``(forward_m, left_m)`` on the base (the module docstring).
     """
 
     def __init__(self, prior: float, prior_m2: float = 1.0, memory_s: float = 30.0,
-                 ratio: float = 4.0) -> None:
+                 ratio: float = 4.0, offset: tuple[float, float] = (0.0, 0.0)) -> None:
         if not (math.isfinite(prior) and prior < 0):
             raise ValueError(f'the prior d_over_nz must be negative, got {prior!r}')
         if not (prior_m2 > 0 and memory_s > 0 and ratio > 1):
@@ -55,6 +62,9 @@ class PlaneScaleEstimator:
         self.prior_m2 = float(prior_m2)
         self.memory_s = float(memory_s)
         self.ratio = float(ratio)
+        self.offset = (float(offset[0]), float(offset[1]))
+        if not all(math.isfinite(q) for q in self.offset):
+            raise ValueError(f'the camera offset must be finite, got {offset!r}')
         self.reset()
 
     def reset(self) -> None:
@@ -68,11 +78,19 @@ class PlaneScaleEstimator:
         self._sur = 0.0
         self.value = self.prior
 
-    def predict(self, t: float, v: float, phi: float) -> None:
-        """Dead reckoning with the command ``v`` (m/s) in force since the last call."""
+    def predict(self, t: float, v: float, phi: float, w: float = 0.0) -> None:
+        """Dead reckoning of the camera with the command ``(v, w)`` (m/s, rad/s) in force since
+        the last call: ``(v - s w) h(phi) + l w left(phi)`` (the module docstring); ``w``
+        matters only with an offset."""
         if self._t is not None and 0.0 < t - self._t <= 1.0 and math.isfinite(phi):
             dt = t - self._t
-            self.r = self.r + v * dt * np.array([-math.sin(phi), math.cos(phi)])
+            h = np.array([-math.sin(phi), math.cos(phi)])
+            l, s = self.offset
+            if l == 0.0 and s == 0.0:
+                self.r = self.r + v * dt * h
+            else:
+                left = np.array([-math.cos(phi), -math.sin(phi)])
+                self.r = self.r + (v - s * w) * dt * h + l * w * dt * left
         self._t = t
 
     def update(self, t: float, u: tuple[float, float]) -> ScaleEstimate:

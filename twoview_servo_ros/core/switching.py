@@ -15,8 +15,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .controllers import (EPIPOLAR, HOMOGRAPHY, NO_MODEL, ControllerConfig, EpipolarController,
-                          HomographyController, Measurement, PoseHomographyController)
+from .controllers import (EPIPOLAR, HOMOGRAPHY, NO_MODEL, NO_OFFSET, ControllerConfig,
+                          EpipolarController, HomographyController, Measurement, Offset,
+                          PoseHomographyController, check_offset)
 from .geometry_types import TwoViewGeometry
 from .models import pose_from_homography, psi_phi_from_homography
 from .p3dx import VelocityLimits, saturate
@@ -205,13 +206,19 @@ class SwitchingController:
 
     ``step(t, geometry)`` is the whole interface: the time on the servo clock (seconds, any
     origin) and the estimated two-view geometry of the current frame.
+
+    ``offset``: the camera's optical centre ``(forward_m, left_m)`` from the axle midpoint in
+    ``base_link`` (the camera level and looking along the heading); both laws take it
+    (``core.controllers``), and the pose law's estimate and verdict are the base's.
     """
 
     def __init__(self, config: ControllerConfig, alpha_x: float,
                  policy: PolicyConfig = PolicyConfig(),
-                 limits: Optional[VelocityLimits] = VelocityLimits()):
+                 limits: Optional[VelocityLimits] = VelocityLimits(),
+                 offset: Offset = NO_OFFSET):
         if not (math.isfinite(alpha_x) and alpha_x > 0):
             raise ValueError(f'alpha_x must be positive, got {alpha_x!r}')
+        self.offset = check_offset(offset)
         self.cfg = config
         self.policy = policy
         self.alpha = alpha_x
@@ -221,10 +228,10 @@ class SwitchingController:
         self.reset()
 
     def reset(self) -> None:
-        self.epi = EpipolarController(self.cfg, self.alpha)
-        self.hom = (PoseHomographyController(self.cfg, self.alpha)
+        self.epi = EpipolarController(self.cfg, self.alpha, self.offset)
+        self.hom = (PoseHomographyController(self.cfg, self.alpha, self.offset)
                     if self.cfg.homography_law == 'pose'
-                    else HomographyController(self.cfg, self.alpha))
+                    else HomographyController(self.cfg, self.alpha, self.offset))
         self.delta = NO_MODEL
         self.t0: Optional[float] = None
         self.last_switch = -math.inf
@@ -402,7 +409,8 @@ class SwitchingController:
         return m
 
     def _update_rho(self, m: Measurement) -> None:
-        """The distance of the epipolar law (``rho_mode``): measured from H while valid."""
+        """The distance of the epipolar law (``rho_mode``): measured from H while valid (the
+        camera's distance from the target camera, which is what eq. 3's rho is)."""
         c = self.cfg
         if c.rho_mode == 'homography' and m.h_valid:  # 'constant': the law's own -rho
             z = pose_from_homography(m.H, self.alpha, getattr(self.hom, 'd', c.d_over_nz))[1]

@@ -3,6 +3,12 @@ unicycle kinematics (eq. 2), F and H ESTIMATED from noisy correspondences, the c
 
 The controller sees only the projected points, the assumed intrinsics and its gains; the true
 pose is used for projection and for evaluation.
+
+``camera_offset = (l, s)``: the optical centre ``l`` m ahead of the axle and ``s`` m to its
+left (``base_link``), the camera level and looking along the heading. The simulated state is
+the BASE (eq. 2), the images are the camera's at ``base + l h(phi) + s left(phi)``, and the
+target image is the camera's at the goal base pose ``(0, 0, 0)``, so the run's pose and final
+error are the base's and its goal is the origin whatever the mount.
 """
 from __future__ import annotations
 
@@ -63,6 +69,20 @@ class SynthConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     limits: VelocityLimits = field(default_factory=VelocityLimits)
     stop_on_converged: bool = True
+    camera_offset: tuple[float, float] = (0.0, 0.0)  # TRUE (forward_m, left_m) on the base
+    servo_offset: Optional[tuple[float, float]] = None  # what the servo is told; None: TRUE
+
+
+def camera_pose(base: Pose2D, offset: tuple[float, float]) -> Pose2D:
+    """The camera's pose in the world frame for the base at ``base``: ``base + l h(phi) +
+    s left(phi)`` with ``h = (-sin phi, cos phi)``, ``left = (-cos phi, -sin phi)``, the same
+    heading. The zero offset returns ``base`` itself."""
+    l, s = float(offset[0]), float(offset[1])
+    if l == 0.0 and s == 0.0:
+        return base
+    x, z, phi = base
+    c, n = math.cos(phi), math.sin(phi)
+    return Pose2D(x - l * n - s * c, z + l * c - s * n, phi)
 
 
 def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunResult:
@@ -71,13 +91,15 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
     pts = make_scene(cfg.scene, cfg.seed) if points is None else points
     assumed = cfg.camera
     true_cam = assumed.perturbed(cfg.focal_scale, cfg.principal_offset_px)
-    # target image: taken once at the goal, with its own noise
-    tgt_px, tgt_vis = true_cam.project(pts, Pose2D(0.0, 0.0, 0.0), noise_px=cfg.noise_px,
-                                       rng=rng)
+    off = (float(cfg.camera_offset[0]), float(cfg.camera_offset[1]))
+    # target image: taken once by the camera with the base at the goal, with its own noise
+    tgt_px, tgt_vis = true_cam.project(pts, camera_pose(Pose2D(0.0, 0.0, 0.0), off),
+                                       noise_px=cfg.noise_px, rng=rng)
     # the pipeline the nodes run, from the estimator on (the points are the matches); its
     # servo saturates the command once, on the frame clock, and ends the run by name
     pipe = Pipeline({'estimator': cfg.estimator, 'controller': cfg.controller,
                      'policy': cfg.policy}, assumed, cfg.limits)
+    pipe.servo.set_offset(off if cfg.servo_offset is None else cfg.servo_offset)
     pipe.start()
     pose = cfg.start
     v = w = 0.0
@@ -85,7 +107,8 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
     n_steps = int(round(cfg.duration / cfg.dt))
     for k in range(n_steps + 1):
         t = k * cfg.dt
-        cur_px, cur_vis = true_cam.project(pts, pose, noise_px=cfg.noise_px, rng=rng)
+        cur_px, cur_vis = true_cam.project(pts, camera_pose(pose, off), noise_px=cfg.noise_px,
+                                           rng=rng)
         both = tgt_vis & cur_vis
         r = pipe.step_points(cur_px[both], tgt_px[both], t)
         g, out = r.geometry, r.output
