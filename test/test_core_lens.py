@@ -121,7 +121,13 @@ def test_bad_lenses_are_refused_by_name(model, d, words):
 def test_all_zero_coefficients_are_no_distortion_whatever_the_count():
     assert Lens.from_camera_info('plumb_bob', [0.0] * 5).identity
     assert Lens.from_camera_info('', []).identity
-    assert lens_error('equidistant', [0.0, 0.0]) == ''
+    # a fisheye with zero coefficients is still a fisheye: r = f theta, not f tan(theta)
+    fe = Lens.from_camera_info('equidistant', [0.0] * 4)
+    assert fe.fisheye and not fe.identity
+    K = _K(300.0)
+    edge = undistort_points(np.array([[320.0 + 300.0 * math.radians(50.0), 239.0]]), K, fe)
+    assert edge[0, 0] - 320.0 == pytest.approx(300.0 * math.tan(math.radians(50.0)), rel=1e-6)
+    assert 'takes 4' in lens_error('equidistant', [0.0, 0.0])
 
 
 @settings(max_examples=40, deadline=None)

@@ -67,7 +67,7 @@ def test_bad_priors_are_rejected():
 def test_every_end_reason_has_an_exit_code():
     codes = {r: exit_code(r) for r in END_REASONS}
     assert codes == {'converged': 0, 'timed_out': 3, 'target_lost': 3, 'no_model': 3,
-                     'interrupted': 130, 'error': 1}
+                     'interrupted': 130, 'error': 1, 'bad_camera': 2}
     with pytest.raises(ValueError, match='unknown end reason'):
         exit_code('finished')
 

@@ -50,15 +50,22 @@ class Lens:
 
     @classmethod
     def from_camera_info(cls, model: str, d: Sequence[float]) -> 'Lens':
-        """From ``camera_info``'s fields; an all-zero ``d`` is no distortion (many drivers
-        publish ``plumb_bob`` with five zeros for a rectified image)."""
+        """From ``camera_info``'s fields; an all-zero ``d`` of the standard models is no
+        distortion (many drivers publish ``plumb_bob`` with five zeros for a rectified
+        image). ``equidistant`` with zeros is still a fisheye (r = f theta, not f tan theta).
+        """
         d = tuple(float(v) for v in d)
-        if d and all(v == 0.0 for v in d) and model in LENS_MODELS:
+        if model == 'equidistant' and d and all(v == 0.0 for v in d):
+            return cls(model, (0.0,) * 4)
+        if all(v == 0.0 for v in d) and model in LENS_MODELS:
             return cls()
         return cls(model, d)
 
     @property
     def identity(self) -> bool:
+        """A pinhole: no model, or a standard model whose coefficients are all zero."""
+        if self.fisheye:
+            return False
         return not self.d or all(v == 0.0 for v in self.d)
 
     @property
@@ -78,8 +85,8 @@ def lens_error(model: str, d: Sequence[float]) -> str:
     if not all(math.isfinite(v) for v in vals):
         return f'distortion coefficients d must be finite, got {vals}'
     counts = LENS_MODELS[model]
-    if vals and all(v == 0.0 for v in vals):
-        return ''  # all zero: no distortion, whatever the count
+    if vals and all(v == 0.0 for v in vals) and (model != 'equidistant' or len(vals) == 4):
+        return ''  # all zero: no distortion, whatever the count (a fisheye's needs four)
     if len(vals) not in counts:
         want = ' or '.join(str(c) for c in counts)
         return (f'distortion_model {model!r} takes {want} coefficients in d, got '

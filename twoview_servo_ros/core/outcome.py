@@ -8,16 +8,19 @@ Every run ends in exactly one of ``END_REASONS``:
   scene left the view, or the matches fell away);
 - ``no_model``: no valid model at all for the first ``give_up_s`` of servo time;
 - ``interrupted``: a person or a supervisor stopped it (SIGINT, SIGTERM);
-- ``error``: the run broke (a node died, a setup step timed out).
+- ``error``: the run broke (a node died, a setup step timed out);
+- ``bad_camera``: the camera cannot be used as it describes itself (a ``camera_info`` with an
+  unknown distortion model or the wrong coefficient count): the robot stops at once.
 
 Exit codes of the ``twoview-servo`` subcommands follow from it (``exit_code``): 0 converged
-or done, 3 finished without converging, 130 interrupted, 1 runtime error; 2 is bad input and
-is raised before a run starts.
+or done, 3 finished without converging, 130 interrupted, 1 runtime error; 2 is bad input:
+raised before a run starts, or a camera that turns out unusable mid-run (``bad_camera``).
 """
 from __future__ import annotations
 
+# appended only: servo/state's end_code is an index into this tuple, and bags keep it
 END_REASONS: tuple[str, ...] = ('converged', 'timed_out', 'target_lost', 'no_model',
-                                'interrupted', 'error')
+                                'interrupted', 'error', 'bad_camera')
 NOT_CONVERGED = ('timed_out', 'target_lost', 'no_model')
 
 EXIT_OK, EXIT_RUNTIME, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -41,4 +44,6 @@ def exit_code(reason: str) -> int:
         return EXIT_INTERRUPTED
     if reason == 'error':
         return EXIT_RUNTIME
+    if reason == 'bad_camera':
+        return EXIT_BAD_INPUT
     return EXIT_NOT_CONVERGED

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any, Optional
 
+from .controllers import NO_OFFSET, Offset, check_offset
 from .geometry_types import TwoViewGeometry
 from .giveup import GiveUp
 from .p3dx import VelocityLimits
@@ -22,14 +23,21 @@ REQUIRED_FINITE = ('stamp', 't_servo', 'v', 'w')
 
 
 class ServoLoop:
-    """A :class:`SwitchingController` with start/stop and the servo/state record."""
+    """A :class:`SwitchingController` with start/stop and the servo/state record.
+
+    ``offset``: the camera's optical centre ``(forward_m, left_m)`` from the axle midpoint in
+    ``base_link`` (REP 103: x forward, y left), the camera level and looking along the
+    heading (a rotation is removed before the estimator); kept through :meth:`reconfigure`.
+    """
 
     def __init__(self, controller_cfg: Any, policy_cfg: Any, alpha_x: float,
-                 limits: VelocityLimits = VelocityLimits()) -> None:
+                 limits: VelocityLimits = VelocityLimits(),
+                 offset: Offset = NO_OFFSET) -> None:
         self.controller_cfg = controller_cfg
         self.policy_cfg = policy_cfg
         self.alpha_x = float(alpha_x)
         self.limits = limits
+        self.offset = check_offset(offset)
         self.ctrl = self._make()
         self.started = False
         self.end_reason = ''
@@ -37,12 +45,25 @@ class ServoLoop:
 
     def _make(self) -> SwitchingController:
         return SwitchingController(self.controller_cfg, self.alpha_x, self.policy_cfg,
-                                   self.limits)
+                                   self.limits, offset=self.offset)
 
-    def reconfigure(self, controller_cfg: Any, policy_cfg: Any) -> None:
-        """New gains restart the servo: its trajectories were planned with the old ones."""
+    def reconfigure(self, controller_cfg: Any, policy_cfg: Any,
+                    offset: Optional[Offset] = None) -> None:
+        """New gains restart the servo: its trajectories were planned with the old ones.
+        The camera offset stays unless ``offset`` is given."""
         self.controller_cfg, self.policy_cfg = controller_cfg, policy_cfg
+        if offset is not None:
+            self.offset = check_offset(offset)
         self.ctrl = self._make()
+
+    def set_offset(self, offset: Offset) -> bool:
+        """Take a new camera offset before the start only, like :meth:`set_alpha`."""
+        off = check_offset(offset)
+        if self.started or off == self.offset:
+            return False
+        self.offset = off
+        self.ctrl = self._make()
+        return True
 
     def set_alpha(self, alpha_x: float) -> bool:
         """Take new intrinsics before the start only (a running servo keeps its gains)."""
@@ -62,6 +83,13 @@ class ServoLoop:
         self.started = False
         self.halted()
 
+    def abort(self, reason: str) -> None:
+        """End the run now for ``reason`` (``core.outcome.END_REASONS``, e.g. ``bad_camera``):
+        every later frame is answered with zero, and servo/state says why."""
+        from .outcome import check_reason
+        self.end_reason = check_reason(reason)
+        self.halted()
+
     def halted(self) -> None:
         """The robot was stopped from outside (watchdog, stop service): ramp up from zero."""
         self.ctrl.last_cmd = (0.0, 0.0)
@@ -70,7 +98,9 @@ class ServoLoop:
     def pose_estimate(self) -> Optional[tuple[float, float, float]]:
         """The controller's estimate of the robot pose (x, z, phi) in the target frame (paper
         frame, m, m, rad), from the images only; None while it has none (before the start,
-        before a valid H, or with Table 1's law, which keeps no pose)."""
+        before a valid H, or with Table 1's law, which keeps no pose). With a camera
+        ``offset`` it is the BASE pose in the goal-base frame: origin at the goal base pose,
+        the target camera's axes (``core.controllers.camera_to_goal_base``)."""
         if not self.started:
             return None
         return self.ctrl.hom.pose_estimate

@@ -81,9 +81,11 @@ class ControllerNode(Node):
                 f'VelocityLimits.{name} applied by p3dx.saturate (SI units)', (1e-3, 100.0)))
         self.limits = VelocityLimits(**lim)
         self.alpha_from_info = False
+        self.camera_error = ''  # why the last camera_info was refused ('' when usable)
         self.diag = Diagnostics(self)
         cfg = self.params.configs()
-        self.loop = ServoLoop(cfg['controller'], cfg['policy'], self.alpha_x, self.limits)
+        self.loop = ServoLoop(cfg['controller'], cfg['policy'], self.alpha_x, self.limits,
+                              offset=cfg['mount'].offset)
         self.converged_logged = False
         self.prev_cmd = (0.0, 0.0)
         self.prev_cmd_time: Optional[int] = None  # node clock, ns (for the watchdog)
@@ -119,18 +121,45 @@ class ControllerNode(Node):
 
     def _on_params(self, flat: dict) -> None:
         cfg = params.configs_from_flat(flat)
-        self.loop.reconfigure(cfg['controller'], cfg['policy'])
+        self.loop.reconfigure(cfg['controller'], cfg['policy'], offset=cfg['mount'].offset)
         self.get_logger().info('parameters changed: controller rebuilt')
 
     def _on_info(self, msg: CameraInfo) -> None:
         cam = self.diag.decode(conv.camera_info_to_camera, msg, 'camera_info')
         if cam is None:
             return
+        try:
+            conv.camera_info_to_lens(msg)
+        except ValueError as exc:  # the estimator refuses it too: no geometry will come
+            self._refuse_camera(f'camera_info: {exc}')
+            return
+        if self.camera_error:
+            self.camera_error = ''
+            self.get_logger().info('camera_info usable again: the start service may start')
+            self.diag.set_state(Diagnostics.OK, 'idle: waiting for the start service')
         alpha = cam.alpha_x
         if alpha != self.alpha_x or not self.alpha_from_info:
             self.alpha_x, self.alpha_from_info = alpha, True
             self.get_logger().info(f'alpha_x = {alpha:.3f} px from camera_info')
             self.loop.set_alpha(alpha)  # never changes the gains of a running servo
+
+    def _refuse_camera(self, why: str) -> None:
+        """A camera that cannot be used: zero now, the run ends ``bad_camera``, and the
+        start service refuses until a usable camera_info arrives."""
+        first = why != self.camera_error
+        self.camera_error = why
+        self.diag.count('rejected_camera_info')
+        if not first:
+            return
+        self.get_logger().error(f'camera refused, robot stopped: {why}')
+        self.diag.set_state(Diagnostics.ERROR, f'camera refused: {why}')
+        was = self.loop.started
+        self.loop.abort('bad_camera')
+        self.publish_zero()
+        if was:
+            state = self.loop.state(self.get_clock().now().nanoseconds * 1e-9, None, 0.0, 0.0)
+            state['reason'] = why
+            self._publish_state(state)
 
     # -- services ----------------------------------------------------------------------------
     def _start(self) -> None:
@@ -142,6 +171,10 @@ class ControllerNode(Node):
 
     def _on_start(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
+        if self.camera_error:
+            response.success = False
+            response.message = trigger_message(f'not started: {self.camera_error}')
+            return response
         self._start()
         response.success, response.message = True, trigger_message('servo started')
         return response
