@@ -44,6 +44,7 @@ FILE_MARKS = {
     'test_photo_scene.py': ('sim',),
     'test_sim_loop.py': ('ros', 'sim', 'slow'),
     'test_sim_world.py': ('sim',),
+    'test_sim_rig.py': ('sim',),
 }
 
 # (file, test name prefix) -> markers, for files that are mostly fast
@@ -64,8 +65,13 @@ TEST_MARKS = {
     ('test_sweep_sim.py', 'test_run_rendered_feeds'): ('sim',),
     ('test_sweep_sim.py', 'test_success_map'): ('slow',),
     ('test_sweep_sim.py', 'test_the_front_end_reaches'): ('sim',),
+    ('test_sweep_sim.py', 'test_no_latency_at_10_hz'): ('sim', 'slow'),
+    ('test_sweep_sim.py', 'test_a_rendered_run_with_latency'): ('sim', 'slow'),
+    ('test_sweep_sim.py', 'test_a_run_with_latency_leaves'): ('sim', 'slow'),
     ('test_core_scale.py', 'test_verdict_does_not_fire'): ('slow',),
     ('test_core_scale.py', 'test_a_plane_distance_set_at_half'): ('slow',),
+    ('test_core_offset.py', 'test_closed_loop'): ('slow',),
+    ('test_core_offset.py', 'test_a_controller_told'): ('slow',),
     ('test_limits_bind.py', 'test_the_rendered_sweep_run'): ('sim',),
     ('test_limits_bind.py', 'test_synth_and'): ('slow',),
     ('test_limits_bind.py', 'test_the_controller_node'): ('ros',),

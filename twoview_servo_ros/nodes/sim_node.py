@@ -1,9 +1,10 @@
 """``p3dx_sim``: the PyBullet P3-DX world as a ROS 2 node (camera, clock, ground truth).
 
-Publishes ``camera/image_raw`` (rgb8) and ``camera/camera_info`` (intrinsics that match the
-renders exactly), ``/clock`` (simulated time; the other nodes run with ``use_sim_time``) and
-``odom`` (nav_msgs/Odometry, GROUND TRUTH in the ROS world frame ``odom`` with the target pose
-at the origin: for evaluation only, never an input of the controller). Subscribes ``cmd_vel``
+Publishes ``camera/image_raw`` (rgb8) and ``camera/camera_info`` (intrinsics, distortion_model
+and d that match the renders exactly), ``/clock`` (simulated time; the other nodes run with
+``use_sim_time``) and ``odom`` (nav_msgs/Odometry, GROUND TRUTH of base_link in the ROS world
+frame ``odom`` with the target base pose at the origin: for evaluation only, never an input of
+the controller). Subscribes ``cmd_vel``
 (Twist: ``linear.x`` = v, ``angular.z`` = w). Services (std_srvs/Trigger): ``reset_to_start``
 puts the robot at the start pose (``start_x``, ``start_z``, ``start_phi_deg``, paper frame),
 ``go_to_target`` at the target pose (0, 0, 0); both zero the command and answer with the
@@ -13,6 +14,13 @@ robot is HELD at rest: the clock advances and frames are published but the physi
 stepped until the first nonzero cmd_vel. A robot at rest with a zero command stays at rest
 anyway; holding it also removes the contact solver's slow creep, so the time a caller takes
 between the move and the start of the servo does not change the trajectory.
+
+The simulated robot is a real one's (``sim.world``): the camera sits where the ``mount.*``
+section says (the same section the estimator and controller read, so one params file describes
+one robot), its lens distorts as ``camera.distortion_model`` / ``camera.d`` say, and the base
+lags (``base.time_constant_s``) and slips (``base.slip_sigma``, seeded by ``seed``). The
+defaults are the paper's ideal camera on the axle and an ideal base. They are read once, when
+the node starts.
 
 Real-time mode: a wall timer steps the physics by one camera period and publishes a frame.
 
@@ -38,11 +46,13 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ..core.frames import Pose2D
+from ..core.lens import Lens
 from ..layouts import trigger_message
 from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 from ..sim.world import CameraSpec, P3DXWorld
 from . import conversions as conv
-from .common import Diagnostics, declare_with_descriptor, latest_only_qos, run_node, steady_clock
+from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
+                     run_node, steady_clock)
 
 POLL_S = 0.01
 ODOM_FRAME = 'odom'
@@ -66,10 +76,21 @@ class SimNode(Node):
                                       (0.1, 1000.0)))
         physics_hz = float(d('physics_hz', 240.0, 'physics substeps per simulated second',
                              (10.0, 10000.0)))
-        spec = CameraSpec(width=int(d('camera.width', 640, 'image width (px)', (16, 4096))),
-                          height=int(d('camera.height', 480, 'image height (px)', (16, 4096))),
-                          hfov_deg=float(d('camera.hfov_deg', 60.0,
-                                           'horizontal field of view (deg)', (1.0, 179.0))))
+        # the true camera's pose on the base: read once (a later set changes the parameter,
+        # not the built world)
+        self.mount_params = SectionParams(self, ['mount'])
+        spec = CameraSpec.with_rig(
+            self.mount_params.configs()['mount'], self._declare_lens(d),
+            width=int(d('camera.width', 640, 'image width (px)', (16, 4096))),
+            height=int(d('camera.height', 480, 'image height (px)', (16, 4096))),
+            hfov_deg=float(d('camera.hfov_deg', 60.0, 'horizontal field of view (deg) of the '
+                             'image as delivered (distorted, with a lens)', (1.0, 179.0))))
+        time_constant_s = float(d('base.time_constant_s', 0.0, 'first-order lag (s) of the '
+                                  'wheel speeds behind the commanded ones (0: none)',
+                                  (0.0, 10.0)))
+        slip_sigma = float(d('base.slip_sigma', 0.0, 'wheel slip: each wheel speed scaled by '
+                             '1 + N(0, sigma), redrawn every 0.5 s, seeded by seed (0: none)',
+                             (0.0, 0.5)))
         self.start_pose = Pose2D(float(d('start_x', 1.0, 'start x (m, paper frame)')),
                                  float(d('start_z', -3.0, 'start z (m, paper frame)')),
                                  math.radians(float(d('start_phi_deg', 0.0,
@@ -89,8 +110,11 @@ class SimNode(Node):
         if not (self.camera_rate_hz > 0 and math.isfinite(self.camera_rate_hz)):
             raise ValueError(f'camera_rate_hz must be positive, got {self.camera_rate_hz}')
         self.period = 1.0 / self.camera_rate_hz
-        self.world = P3DXWorld(scene, seed, spec, physics_hz, use_egl=use_egl)
+        self.world = P3DXWorld(scene, seed, spec, physics_hz, use_egl=use_egl,
+                               time_constant_s=time_constant_s, slip_sigma=slip_sigma,
+                               slip_seed=seed)
         self.camera = self.world.camera_model()
+        self.lens = self.world.lens()
         self.world.reset(self.start_pose)
         self.diag = Diagnostics(self)
 
@@ -118,6 +142,17 @@ class SimNode(Node):
         self.diag.set_state(Diagnostics.OK, f'{scene} scene, seed {seed}, '
                             f'{"lockstep" if self.lockstep else "real time"}')
 
+    @staticmethod
+    def _declare_lens(d) -> Lens:
+        """The simulated lens from ``camera.distortion_model`` and ``camera.d`` (all zero:
+        none); a bad model or coefficient count is a ValueError naming them."""
+        model = str(d('camera.distortion_model', '', "the simulated lens: '' (none), "
+                      'plumb_bob, rational_polynomial or equidistant (as camera_info)'))
+        coeffs = [float(v) for v in d('camera.d', [0.0], 'the simulated lens coefficients '
+                                      '(5 plumb_bob, 8 rational_polynomial, 4 equidistant; '
+                                      'all zero: none)')]
+        return Lens.from_camera_info(model, coeffs)
+
     # -- stepping ---------------------------------------------------------------------------
     def _advance(self) -> None:
         """Apply the newest command for one camera period, then publish the new frame."""
@@ -143,7 +178,7 @@ class SimNode(Node):
         rgb = apply_profile(self.world.render(), self.profile,
                             frame_rng(self.seed, self.frames), self.phase)
         self.image_pub.publish(conv.array_to_image_msg(rgb, 'rgb8', header))
-        self.info_pub.publish(conv.camera_to_camera_info(self.camera, header))
+        self.info_pub.publish(conv.camera_to_camera_info(self.camera, header, lens=self.lens))
         self.frames += 1
         self.awaiting = self.lockstep
         self.published_at = time.monotonic()
