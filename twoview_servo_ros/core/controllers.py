@@ -38,6 +38,7 @@ from .giveup import DEFAULT_GIVE_UP_S
 from .models import focal_evidence, plane_tilt, pose_from_homography
 from .ranges import range_errors
 from .scale import PlaneScaleEstimator, ScaleEstimate
+from .timeline import MAX_PREDICT_S, CommandTimeline, gain_for
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
@@ -209,6 +210,13 @@ class Measurement:
         f_ok = bool(g.f_valid and math.isfinite(g.e_cx) and math.isfinite(g.e_tx))
         h_ok = bool(g.h_valid and np.isfinite(g.H).all() and g.h33 > 0)
         return cls(t, g.e_cx, g.e_tx, g.h13, g.h33, np.asarray(g.H, float), f_ok, h_ok)
+
+
+def _unicycle(pose: tuple[float, float, float], v: float, w: float, dt: float
+              ) -> tuple[float, float, float]:
+    """One Euler step of eq. 2 (the observer's prediction, as it always was)."""
+    x, z, phi = pose
+    return (x - math.sin(phi) * v * dt, z + math.cos(phi) * v * dt, phi + w * dt)
 
 
 class _Tracker:
@@ -384,7 +392,7 @@ class HomographyController(_Tracker):
         dt = t - self._psi_t
         if dt <= 0:
             return
-        a = self.cfg.psi_filter
+        a = gain_for(self.cfg.psi_filter, dt)  # tuned per 10 Hz frame: the same per second
         new = self.psi + a * (psi - self.psi)
         self.psi_dot = self.psi_dot + a * ((new - self.psi) / dt - self.psi_dot)
         self.psi, self._psi_t = new, t
@@ -427,8 +435,11 @@ class HomographyController(_Tracker):
         return np.array(D), np.array(dD)
 
     def observe(self, t: float, m: Measurement, v: float, w: float,
-                structure: bool = False) -> None:
+                structure: bool = False, timeline: Optional[CommandTimeline] = None) -> None:
         """Each frame, with the command in force; Table 1's law keeps no pose."""
+
+    def lead(self, t: float, now: float, timeline: CommandTimeline) -> None:
+        """The pose at ``now``, when the next command acts; Table 1's law keeps none."""
 
     def at_goal(self, tau: float, m: Measurement, scale: float = 1.0) -> bool:
         """At the goal by the images: past T2, h13 -> 0 and h33 -> 1 within the tolerances.
@@ -508,11 +519,12 @@ class PoseHomographyController(HomographyController):
         # d_pi / n_z in use: the configured prior, then the estimate from the commanded motion
         # (core.scale): always with scale_online, else once it is scale_band farther (_use_scale)
         self.d = config.d_over_nz
+        self._lead: Optional[tuple[float, float, float]] = None  # the pose at 'now'
         self.scale = PlaneScaleEstimator(config.d_over_nz, offset=self.camera_offset)
         self._scale_latched = config.scale_online
 
     def observe(self, t: float, m: Measurement, v: float, w: float,
-                structure: bool = False) -> None:
+                structure: bool = False, timeline: Optional[CommandTimeline] = None) -> None:
         """Pose observer: predict with the command in force (eq. 2), correct with H's pose.
 
         ``structure``: the scene has depth off the plane (F explains clearly more matches
@@ -527,14 +539,32 @@ class PoseHomographyController(HomographyController):
         base's kinematics exactly, H's camera pose is converted to it, and the plane-distance
         estimate is fed the camera's position (what H measures) and the camera's
         dead-reckoned motion (``w`` too: :meth:`core.scale.PlaneScaleEstimator.predict`).
+
+        ``timeline``: the commands with the times they act (``core.timeline``), where a
+        command acts later than its frame's stamp (a robot's clock). The prediction then
+        integrates each command from its own act time, not the last one over the whole frame
+        interval. Without it, ``(v, w)`` is in force since the last frame (lockstep). The
+        correction gains are per 10 Hz frame, the same per second at other rates
+        (:func:`core.timeline.gain_for`).
         """
         c = self.cfg
         off = self.camera_offset
-        if self._obs_t is not None and self._obs is not None and 0.0 < t - self._obs_t <= 1.0:
-            dt = t - self._obs_t
-            x, z, phi = self._obs
-            self._obs = (x - math.sin(phi) * v * dt, z + math.cos(phi) * v * dt, phi + w * dt)
-        self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan, w)
+        self._lead = None
+        frame_dt = t - self._obs_t if self._obs_t is not None else math.nan
+        bridged = self._obs_t is not None and 0.0 < frame_dt <= MAX_PREDICT_S
+        if timeline is None:
+            if bridged and self._obs is not None:
+                x, z, phi = self._obs
+                self._obs = (x - math.sin(phi) * v * frame_dt, z + math.cos(phi) * v * frame_dt,
+                             phi + w * frame_dt)
+            self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan, w)
+        else:
+            pieces = timeline.pieces(self._obs_t, t) if bridged else [(t, 0.0, v, w)]
+            for t_end, dt, vi, wi in pieces:
+                if bridged and self._obs is not None:
+                    self._obs = _unicycle(self._obs, vi, wi, dt)
+                self.scale.predict(t_end, vi, self._obs[2] if self._obs is not None
+                                   else math.nan, wi)
         self._obs_t = t
         if not m.h_valid:
             return
@@ -557,8 +587,21 @@ class PoseHomographyController(HomographyController):
             return
         x, z, phi = self._obs
         dphi = wrap_angle(meas[2] - phi)
-        kx, kp = c.pose_filter_xz, c.pose_filter_phi
+        kx, kp = gain_for(c.pose_filter_xz, frame_dt), gain_for(c.pose_filter_phi, frame_dt)
         self._obs = (x + kx * (meas[0] - x), z + kx * (meas[1] - z), phi + kp * dphi)
+
+    def lead(self, t: float, now: float, timeline: CommandTimeline) -> None:
+        """The observed pose carried from the frame's stamp ``t`` to ``now``, when the next
+        command acts, with the commands already sent (``timeline``): the law and the verdict
+        act on it. On a robot that is the camera's delay plus the pipeline's compute; at
+        200 ms the robot otherwise drove on a pose 200 ms old and stopped 6 cm off."""
+        self._lead = None
+        if self._obs is None or not 0.0 < now - t <= MAX_PREDICT_S:
+            return
+        pose = self._obs
+        for _, dt, v, w in timeline.pieces(t, now):
+            pose = _unicycle(pose, v, w, dt)
+        self._lead = pose
 
     def _use_scale(self, est: ScaleEstimate) -> float:
         """The plane distance the observer uses, given the estimate from the commanded motion.
@@ -695,7 +738,10 @@ class PoseHomographyController(HomographyController):
         return self.cfg.pose_e0 * max(abs(self.cfg.d_over_nz), abs(self.d))
 
     def pose(self, m: Measurement) -> tuple[float, float, float]:
-        """The base pose in the goal-base frame: the observer's, else this frame's from H."""
+        """The base pose in the goal-base frame: the observer's (carried to the time the
+        command acts, :meth:`lead`), else this frame's from H."""
+        if self._lead is not None:
+            return self._lead
         if self._obs is not None:
             return self._obs
         return camera_to_goal_base(pose_from_homography(m.H, self.law_alpha, self.d),
@@ -803,6 +849,6 @@ class PoseHomographyController(HomographyController):
         ``scale``); the pose law needs no clock."""
         if self._obs is None:
             return False
-        x, z, phi = self._obs
+        x, z, phi = self._lead if self._lead is not None else self._obs
         return bool(math.hypot(x, z) < scale * self.cfg.converge_pose_m
                     and abs(math.degrees(phi)) < scale * self.cfg.converge_phi_deg)

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .timeline import MAX_PREDICT_S
+
 
 @dataclass
 class ScaleEstimate:
@@ -82,7 +84,7 @@ class PlaneScaleEstimator:
         """Dead reckoning of the camera with the command ``(v, w)`` (m/s, rad/s) in force since
         the last call: ``(v - s w) h(phi) + l w left(phi)`` (the module docstring); ``w``
         matters only with an offset."""
-        if self._t is not None and 0.0 < t - self._t <= 1.0 and math.isfinite(phi):
+        if self._t is not None and 0.0 < t - self._t <= MAX_PREDICT_S and math.isfinite(phi):
             dt = t - self._t
             h = np.array([-math.sin(phi), math.cos(phi)])
             l, s = self.offset

@@ -105,11 +105,16 @@ class ServoLoop:
             return None
         return self.ctrl.hom.pose_estimate
 
-    def step(self, g: TwoViewGeometry) -> tuple[float, float, dict, Optional[ServoOutput]]:
-        """(v, w, servo-state dict, controller output or None before the start)."""
+    def step(self, g: TwoViewGeometry, now: Optional[float] = None
+             ) -> tuple[float, float, dict, Optional[ServoOutput]]:
+        """(v, w, servo-state dict, controller output or None before the start).
+
+        ``now``: when the command will act, on the image-stamp clock (the camera's delay and
+        the compute after ``g.stamp``); None: at the stamp (lockstep). See
+        ``SwitchingController.step``."""
         if not self.started or self.end_reason:
             return 0.0, 0.0, self.state(g.stamp, None, 0.0, 0.0), None
-        out = self.ctrl.step(g.stamp, g)
+        out = self.ctrl.step(g.stamp, g, now)
         v, w = (0.0, 0.0) if out.converged else (out.v, out.w)
         lost = self._give_up.update(g.stamp, out.delta >= 0)  # it counts from its own first frame
         if out.converged:

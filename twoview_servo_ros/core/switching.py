@@ -22,6 +22,7 @@ from .geometry_types import TwoViewGeometry
 from .models import pose_from_homography, psi_phi_from_homography
 from .p3dx import VelocityLimits, saturate
 from .ranges import range_errors
+from .timeline import CommandTimeline
 
 POLICIES = ('inliers', 'parallax', 'epipole_jump', 'schedule', 'epipolar', 'homography')
 # The 'inliers' policy compares the inlier counts of F and H averaged over about this long:
@@ -240,6 +241,10 @@ class SwitchingController:
         self.last_cmd = (0.0, 0.0)
         self._t_prev: Optional[float] = None
         self._frame_dt = 0.1
+        # the commands with their act times, once a caller says when they act (step's now)
+        self.timeline: Optional[CommandTimeline] = None
+        self._act_prev: Optional[float] = None
+        self._act: Optional[float] = None
         self._mf: Optional[dict] = None  # alpha-beta state per output: (value, rate, t)
         self.converged = False
         # since when the verdict's measure has been inside each of VERDICT_TIERS
@@ -303,13 +308,27 @@ class SwitchingController:
         return want, why
 
     # ----------------------------------------------------------------- the loop step
-    def step(self, t: float, g: TwoViewGeometry) -> ServoOutput:
+    def step(self, t: float, g: TwoViewGeometry, now: Optional[float] = None) -> ServoOutput:
+        """The command for the frame exposed at ``t``. ``now``: when that command will act
+        (a robot's clock: the camera's delay and the compute after the exposure); None, or
+        ``t`` itself, is lockstep. Once a ``now`` is given the commands are kept with their
+        act times (``core.timeline``): the observer integrates each from when it acted, and
+        the posture law and the verdict act on the pose carried to ``now``."""
+        if now is not None and self.timeline is None:
+            self.timeline = CommandTimeline()
+            if self._t_prev is not None:
+                self.timeline.add(self._t_prev, *self.last_cmd)
+        act = t if now is None else max(float(now), t)
+        self._act = act
         m = self._filter(Measurement.from_geometry(t, g))
         self._rule.observe(t, m, g)
         self._update_rho(m)
         # the epipoles mean something where the scene has depth off the plane; in a planar
         # scene F is degenerate (observe() reads it only with H valid, so h_inliers > 0)
-        self.hom.observe(t, m, *self.last_cmd, structure=self._f_explains_more(g))
+        self.hom.observe(t, m, *self.last_cmd, structure=self._f_explains_more(g),
+                         timeline=self.timeline)
+        if self.timeline is not None:
+            self.hom.lead(t, act, self.timeline)
         # psi is measured with the source of the law in force (re-read after a switch below)
         self.hom.update_psi(t, *self._psi(m, self.delta))
         if self.t0 is None:
@@ -345,8 +364,11 @@ class SwitchingController:
         if self.limits is not None:
             # dt between frames on the servo clock; the first frame after a start or a halt
             # takes the last frame interval, so it ramps up like any other
-            if self._t_prev is not None and t > self._t_prev:
-                self._frame_dt = min(t - self._t_prev, 1.0)
+            # (with act times: between the acts of the last command and this one)
+            prev = self._act_prev if self.timeline is not None else self._t_prev
+            now_t = act if self.timeline is not None else t
+            if prev is not None and now_t > prev:
+                self._frame_dt = min(now_t - prev, 1.0)
             v, w = saturate(v, w, *self.last_cmd, self._frame_dt, self.limits)
         self._t_prev = t
         # the inactive law follows the active command (feedback of section 5)
@@ -364,9 +386,17 @@ class SwitchingController:
                 and tau > self.cfg.T1):
             # unstable epipoles (short baseline): the paper's real-experiment criterion
             self.latched_homography = True
-        self.last_cmd = (v, w)
+        self._sent(t, act, v, w)
         return ServoOutput(v, w, delta, phase, self.converged, t, self._measured(m),
                            self._desired(tau, m), why)
+
+    def _sent(self, t: float, act: float, v: float, w: float) -> None:
+        """The command in force from ``act`` on (``t``: its frame's stamp)."""
+        self.last_cmd = (v, w)
+        if self.timeline is not None:
+            self.timeline.add(act, v, w)
+            self.timeline.forget_before(t)  # the next frame integrates from this stamp on
+            self._act_prev = act
 
     def _filter(self, m: Measurement) -> Measurement:
         """Alpha-beta tracking of the measured outputs (``output_filter`` = 1: none).
@@ -478,7 +508,7 @@ class SwitchingController:
         return out
 
     def _stop(self, t: float, m: Measurement, reason: str) -> ServoOutput:
-        self.last_cmd = (0.0, 0.0)
+        self._sent(t, self._act if self._act is not None else t, 0.0, 0.0)
         self._t_prev = t
         phase = 'converged' if self.converged else 'stopped'
         return ServoOutput(0.0, 0.0, NO_MODEL, phase, self.converged, t, self._measured(m),
