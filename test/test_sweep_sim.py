@@ -62,7 +62,8 @@ def test_the_image_profile_reaches_the_runs():
     jobs = S.jobs_for(3, 0, 'photo', None, None, image_profile='harsh')
     assert [j.image_profile for j in jobs] == ['harsh'] * 3
     assert all(j.scene == 'photo' for j in jobs)
-    assert S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0)).image_profile == 'clean'
+    assert S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0)).profile == 'clean'  # the ideal rig's
+    assert S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), rig='typical').profile == 'realistic'
     with pytest.raises(ValueError, match='image profile'):
         S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), image_profile='foggy')
 
@@ -165,3 +166,100 @@ def test_the_front_end_reaches_the_runs_and_their_pipelines(monkeypatch, tmp_pat
     assert isinstance(built[0].matcher, StrongMatcher)
     assert isinstance(built[0].estimator, OpenCVEstimator)
     assert s['frames'] >= 3 and s['min_matches'] > 20
+
+
+def test_a_run_checks_its_camera_rate_and_latency():
+    """0.5-30 Hz; the latency is a core.latency.LatencyModel (picklable, for the workers)."""
+    import pickle
+
+    from twoview_servo_ros.core.latency import LatencyModel
+    job = S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0))  # the ideal rig's: 10 Hz, lockstep
+    assert job.hz == 10.0 and job.delays == LatencyModel() and job.delays.is_zero
+    typical = S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), rig='typical')
+    assert typical.hz == 15.0 and typical.delays == LatencyModel(0.10, 0.15, 0.03)
+    with pytest.raises(ValueError, match="unknown rig 'typcal'"):
+        S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), rig='typcal')
+    for bad in (0.4, 31.0, float('nan'), '10'):
+        with pytest.raises(ValueError, match='camera_hz'):
+            S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), camera_hz=bad)
+    with pytest.raises(ValueError, match='latency'):
+        S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), latency=(0.1, 0.2, 0.03))
+    job = S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), camera_hz=15,
+                        latency=LatencyModel(0.1, 0.15, 0.03))
+    assert pickle.loads(pickle.dumps(job)) == job and job.camera_hz == 15.0
+
+
+# the keys a row had before the loop knew latency (t_act and dropped came with it)
+LOCKSTEP_KEYS = ('t', 'x', 'z', 'phi', 'v', 'w', 'delta', 'phase', 'converged', 'n_matches',
+                 'f_inliers', 'h_inliers', 'parallax_px', 'h_residual_px', 'e_cx', 'e_tx',
+                 'e_cx_d', 'e_tx_d', 'h13', 'h33', 'h13_d', 'h33_d', 'focal_scale')
+# sha256 of those rows (json, sorted keys) of the 3 s run below, as the lockstep loop made them
+# before the latency model (31 frames). A change of the matcher, the estimator, the servo or
+# the world moves it too: then re-pin it from a run of the code before the change.
+LOCKSTEP_DIGEST = '7e41b8a2406a7a4c235904b889df88ee0059538db3f78abf0171357f373805c7'
+START = Pose2D(-1.2, -5.0, math.radians(4.0))
+
+
+def _digest(rows):
+    import hashlib
+    import json
+    return hashlib.sha256(json.dumps([{k: r[k] for k in LOCKSTEP_KEYS} for r in rows],
+                                     sort_keys=True).encode()).hexdigest()
+
+
+def test_no_latency_at_10_hz_is_the_lockstep_loop():
+    """With no latency every frame is processed at its exposure k / 10 and its command acts
+    then: the rows are bit for bit those of the lockstep loop."""
+    s = S.run_rendered(S.RenderedRun(START, 'mixed', duration_s=3.0, keep_rows=True))
+    assert s['end_reason'] == 'timed_out', s.get('error')
+    rows = s['rows']
+    assert len(rows) == 31 and s['frames_dropped'] == 0 and 'final_error_at_frame' not in s
+    assert all(r['t_act'] == r['t'] == k * 0.1 and r['dropped'] == 0
+               for k, r in enumerate(rows))
+    assert _digest(rows) == LOCKSTEP_DIGEST
+
+
+def test_a_rendered_run_with_latency_drops_frames_and_repeats_itself():
+    """10 Hz, camera 0.1 s, detection 0.2 s, tracking 0.03 s: frames that arrive during a
+    detection are dropped, every command acts at least the camera's latency after its
+    stamp, and the run is a function of its job (the same rows twice)."""
+    from twoview_servo_ros.core.latency import LatencyModel
+    job = S.RenderedRun(START, 'mixed', duration_s=4.0, keep_rows=True,
+                        latency=LatencyModel(camera_s=0.1, detect_s=0.2, track_s=0.03))
+    a = S.run_rendered(job)
+    b = S.run_rendered(job)
+    assert a['end_reason'] == 'timed_out', a.get('error')
+    a.pop('wall_s'), b.pop('wall_s')
+    assert a == b
+    rows = a['rows']
+    assert a['frames'] == len(rows) and a['frames_dropped'] == sum(r['dropped'] for r in rows)
+    assert a['frames_dropped'] > 0 and a['frames'] + a['frames_dropped'] >= 40
+    ks = [round(r['t'] / 0.1) for r in rows]
+    assert all(r['t'] == k * 0.1 for k, r in zip(ks, rows))  # stamps: the exposure times
+    assert all(k1 - k0 == 1 + r1['dropped'] for k0, k1, r1 in zip(ks, ks[1:], rows[1:]))
+    lag = [r['t_act'] - r['t'] for r in rows]
+    assert min(lag) >= 0.1 + 0.03 - 1e-9 and max(lag) >= 0.3 - 1e-9
+    assert 'final_error_at_frame' in a and a['latency_s']['detect_s'] == 0.2
+
+
+def test_a_run_with_latency_leaves_nothing_to_the_next_in_its_process():
+    """Act times between the physics substeps and a 7 Hz camera (a period of 34.3 substeps)
+    must not shift the grid of the next run in the same world: it steps whole substeps on
+    its own clock."""
+    import json
+
+    from twoview_servo_ros.core.latency import LatencyModel
+    odd, second = S.jobs_for(2, 4, 'mixed', None, None, duration_s=1.5, camera_hz=7.0,
+                             latency=LatencyModel(0.013, 0.117, 0.011))
+    assert odd.camera_hz == 7.0 and odd.latency.detect_s == 0.117
+
+    def without_wall(s):
+        return json.dumps({k: v for k, v in s.items() if k != 'wall_s'}, sort_keys=True)
+
+    S._WORLDS.clear()
+    fresh = S.run_rendered(second)
+    S._WORLDS.clear()
+    S.run_rendered(odd)
+    after = S.run_rendered(second)
+    assert fresh['end_reason'] != 'error', fresh.get('error')
+    assert without_wall(after) == without_wall(fresh)

@@ -334,6 +334,7 @@ class P3DXWorld:
         self._wheels = np.zeros(2)  # lagged wheel speeds (rad/s), before slip
         self._sent: tuple[float, float] | None = None  # wheel targets last sent
         self._slip_k = -1
+        self._slip_origin = 0  # the substep of the last reset: slip intervals count from it
         self._slip = np.ones(2)
         self._steps = 0
         self._t_goal = 0.0
@@ -400,9 +401,17 @@ class P3DXWorld:
         """Whether the wheels lag or slip (else they get the saturated command at once)."""
         return self.time_constant_s > 0.0 or self.slip_sigma > 0.0
 
-    def reset(self, pose: Pose2D) -> None:
-        """Teleport the robot to ``pose`` (paper frame) at rest; the command becomes (0, 0)."""
+    def reset(self, pose: Pose2D, slip_seed: int | None = None) -> None:
+        """Teleport the robot to ``pose`` (paper frame) at rest; the command becomes (0, 0).
+
+        The slip's hold intervals count from here, drawn from ``slip_seed`` (default: the
+        world's), so a run's slip depends on its own seed alone, not on what the world ran
+        before it."""
         cid = self.client_id
+        if slip_seed is not None:
+            self.slip_seed = int(slip_seed)
+        self._slip_origin = self._steps
+        self._slip_k = -1
         X, Y, yaw = paper_to_ros(Pose2D(*pose))
         # base_link (the axle midpoint) one wheel radius up: wheels and caster touch the ground
         com = p.multiplyTransforms([X, Y, WHEEL_RADIUS_M],
@@ -440,7 +449,8 @@ class P3DXWorld:
 
     def _slip_factors(self) -> np.ndarray:
         """(1 + e_left, 1 + e_right) of the hold interval the current substep is in."""
-        k = int(math.floor(self._steps / (self.slip_hold_s * self.physics_hz) + 1e-9))
+        k = int(math.floor((self._steps - self._slip_origin)
+                           / (self.slip_hold_s * self.physics_hz) + 1e-9))
         if k != self._slip_k:
             e = np.random.default_rng([self.slip_seed, k]).normal(0.0, self.slip_sigma, 2)
             self._slip = np.maximum(1.0 + e, 0.0)  # slip never turns a wheel backwards
