@@ -190,6 +190,8 @@ def cmd_sweep(args) -> int:
                          '(the synthetic world has --noise-px)')
     if args.front != 'ours':
         raise ValueError('--front compares matchers on rendered images: add --world sim')
+    if args.rig is not None or args.belief_error:
+        raise ValueError('--rig and --belief-error describe a simulated robot: add --world sim')
     jobs = synth_sweep_jobs(args, load_configs(args.params))
     t0 = time.time()
     results: dict[int, dict] = {}
@@ -257,8 +259,8 @@ def _sweep_output(args, runs: list[dict], n_planned: int, t0: float, interrupted
         Path(args.json).write_text(json.dumps(out, indent=1))
     if getattr(args, 'plot', None) and runs:
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-        extras = [f'{info[k]} {k.replace("_", " ")}' for k in ('image_profile', 'front')
-                  if info.get(k) not in (None, 'clean', 'ours')]
+        extras = [f'{info[k]} {k.replace("_", " ")}' for k in ('image_profile', 'front', 'rig')
+                  if info.get(k) not in (None, 'clean', 'ours', 'ideal')]
         sweep_sim.plot_success_map(runs, args.plot, ', '.join(
             [f'{info.get("world")} sweep', f'{args.scene} scene', *extras,
              f'seed {args.seed}']))
@@ -268,11 +270,16 @@ def _sweep_output(args, runs: list[dict], n_planned: int, t0: float, interrupted
 def cmd_sweep_sim(args) -> int:
     """The rendered sweep (tools/sweep_sim.py): in-process lockstep loops in the world."""
     from .tools import sweep_sim
-    node_configs(args.params)  # bad parameters: exit 2 before any run
+    from .sim.rigs import load_rig
+    rig = args.rig or 'ideal'
+    belief = dict(args.belief_error) or None
+    # bad parameters or a belief error on no believed value: exit 2 before any run
+    node_configs(args.params, load_rig(rig).belief(belief))
     p = args.params or default_params_path()
-    profile = args.image_profile or 'clean'
     jobs = sweep_sim.jobs_for(args.n, args.seed, args.scene, args.params, args.give_up_s,
-                              image_profile=profile, front=args.front)
+                              image_profile=args.image_profile, front=args.front, rig=rig,
+                              belief_error=belief)
+    profile = jobs[0].profile if jobs else (args.image_profile or 'clean')
     t0 = time.time()
     runs: list[dict] = []
     pb = report.bar(len(jobs), 'rendered sweep', quiet=args.quiet)
@@ -294,8 +301,12 @@ def cmd_sweep_sim(args) -> int:
         pb.close()
     runs.sort(key=lambda r: r['index'])
     return _sweep_output(args, runs, len(jobs), t0, interrupted, world='sim',
-                         params_file=str(p), through='in-process pipeline (lockstep)',
-                         image_profile=profile, front=args.front)
+                         params_file=str(p),
+                         through=('in-process pipeline (lockstep)' if jobs and
+                                  jobs[0].delays.is_zero else
+                                  'in-process pipeline (latency model)'),
+                         image_profile=profile, front=args.front, rig=rig,
+                         belief_error=belief or {})
 
 
 def add_synth_args(p: argparse.ArgumentParser) -> None:
@@ -376,6 +387,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--world sim: the matcher and estimator before the servo (default "
                    "ours; tutorial and strong: bench's baselines, for a closed-loop "
                    "comparison on the same starts)")
+    p.add_argument('--rig', type=T.rig, default=None,
+                   help='--world sim: the simulated robot (sim.rigs: ideal, typical, harsh, '
+                   'paper, or a rig YAML file): camera mount, lens, rate, latency, base lag '
+                   'and slip, image profile; the nodes believe it. Default ideal. '
+                   '--image-profile and --params override what it sets')
+    p.add_argument('--belief-error', type=T.belief_error, action='append', default=[],
+                   metavar='KEY=DELTA',
+                   help='--world sim: the nodes believe the rig off by DELTA in KEY '
+                   '(mount.pitch_deg, mount.forward_m, ...; repeatable): a calibration error '
+                   'on purpose')
     p.add_argument('--params', type=T.existing_path)
     add_give_up_arg(p)
     p.set_defaults(func=cmd_sweep)

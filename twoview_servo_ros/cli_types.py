@@ -108,6 +108,29 @@ def existing_path(text: str) -> str:
     return text
 
 
+def rig(text: str) -> str:
+    """A named rig (``sim.rigs.RIG_NAMES``) or a rig file that loads (its keys checked)."""
+    from .sim.rigs import load_rig  # the simulator's package: imported only when asked
+    try:
+        load_rig(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+    return text
+
+
+def belief_error(text: str) -> tuple[str, float]:
+    """``mount.pitch_deg=1.0``: a believed value off by this much (``--belief-error``)."""
+    key, sep, val = text.partition('=')
+    try:
+        delta = float(val)
+    except ValueError:
+        delta = math.nan
+    if not sep or not key or not math.isfinite(delta):
+        raise argparse.ArgumentTypeError(f'{text!r}: need KEY=DELTA with a finite number, '
+                                         'e.g. mount.pitch_deg=1.0')
+    return key, delta
+
+
 def subcommand(sub: Any, name: str, help: str, doc: Optional[str],
                add_arguments: Optional[Callable[[argparse.ArgumentParser], None]] = None,
                func: Optional[Callable[[argparse.Namespace], int]] = None
