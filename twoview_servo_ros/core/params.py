@@ -115,7 +115,7 @@ NODES: dict[str, tuple[tuple[str, ...], dict[str, tuple[Any, Optional[tuple]]]]]
         'base.slip_sigma': (0.0, (0.0, 0.5)), 'start_x': (1.0, None),
         'start_z': (-3.0, None), 'start_phi_deg': (0.0, None), 'lockstep': (False, None),
         'lockstep_timeout_s': (2.0, (0.001, 3600.0)), 'use_egl': (False, None),
-        'image_profile': ('clean', None)}),
+        'image_profile': ('clean', None), 'camera_latency_s': (0.0, (0.0, 10.0))}),
     'bag_record': ((), {
         'topics': (_STRINGS, None), 'output': ('', None), 'storage': ('mcap', None),
         'max_bytes': (0, None), 'max_duration_s': (0.0, None),

@@ -20,7 +20,8 @@ Outputs: ``cmd_vel`` (Twist, or TwistStamped when ``use_stamped``) and ``servo/s
   velocity on that very frame; servo/state has delta = -1, phase ``stopped`` and the reason
   in its ``reason:`` label, the diagnostics state turns WARN with the same reason, and the
   servo resumes (ramping up from zero) at the next frame with a valid model.
-- Watchdog: no geometry for ``watchdog_timeout_s`` (node clock) -> zero velocity, a warning
+- Watchdog: no geometry for ``watchdog_timeout_s`` (node clock; three frame periods where the
+  camera is slower) -> zero velocity, a warning
   and the diagnostics state say why. When geometry returns the servo resumes ON THE SERVO
   CLOCK: the desired trajectories are functions of the image stamps, so the time spent
   without images is not replayed; the trajectories simply continue from the new stamp.
@@ -34,8 +35,10 @@ Outputs: ``cmd_vel`` (Twist, or TwistStamped when ``use_stamped``) and ``servo/s
 """
 from __future__ import annotations
 
+from collections import deque
 from typing import Any, Optional
 
+import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -46,6 +49,7 @@ from std_srvs.srv import Trigger
 from ..core import params
 from ..core.p3dx import VelocityLimits
 from ..core.servo import ServoLoop
+from ..core.timeline import MAX_PREDICT_S
 from ..layouts import trigger_message
 from . import conversions as conv
 from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
@@ -82,6 +86,8 @@ class ControllerNode(Node):
         self.limits = VelocityLimits(**lim)
         self.alpha_from_info = False
         self.camera_error = ''  # why the last camera_info was refused ('' when usable)
+        self.clock_warned = False
+        self.geometry_periods: deque = deque(maxlen=20)  # s between geometries (watchdog)
         self.diag = Diagnostics(self)
         cfg = self.params.configs()
         self.loop = ServoLoop(cfg['controller'], cfg['policy'], self.alpha_x, self.limits,
@@ -211,13 +217,15 @@ class ControllerNode(Node):
         if g is None:
             return
         now = self.get_clock().now().nanoseconds
+        if self.last_geometry_time is not None and now > self.last_geometry_time:
+            self.geometry_periods.append((now - self.last_geometry_time) * 1e-9)
         self.last_geometry_time = now
         self.diag.count('geometry')
         if self.stale:
             self.stale = False
             self.get_logger().info('geometry is back: servo resumes on the servo clock')
             self.diag.set_state(Diagnostics.OK, 'servoing' if self.started else 'idle')
-        v, w, state, out = self.loop.step(g)
+        v, w, state, out = self.loop.step(g, self._act_time(g.stamp, now))
         state['reason'] = out.reason if out is not None else 'not started'
         if out is None:  # not started: every frame is answered with a zero
             pass
@@ -243,20 +251,47 @@ class ControllerNode(Node):
             self.pose_pub.publish(conv.pose_to_msg(
                 pose, Header(frame_id=conv.TARGET_FRAME, stamp=conv.sec_to_stamp(g.stamp))))
 
+    def _act_time(self, stamp: float, now_ns: int) -> Optional[float]:
+        """When this command acts, on the image-stamp clock: now, the image's age being the
+        camera's delay and the pipeline's compute (``ServoLoop.step``'s ``now``). None where
+        now is not after the stamp (lockstep: the simulated clock stands still while the
+        nodes compute) or the two clocks cannot be the same one (more than
+        ``MAX_PREDICT_S`` apart, a camera stamping on another clock: logged once)."""
+        age = now_ns * 1e-9 - stamp
+        if age <= 1e-6:
+            return None
+        if age > MAX_PREDICT_S:
+            if not self.clock_warned:
+                self.clock_warned = True
+                self.get_logger().warn(
+                    f'image stamps are {age:.1f} s behind this node\'s clock: not the same '
+                    'clock? The command is computed as if it acted at the stamp')
+            return None
+        return stamp + age
+
+    def _watchdog_s(self) -> float:
+        """``watchdog_timeout_s``, or three frame periods of the geometry seen so far where
+        that is longer: a 0.75 Hz camera's frames are 1.3 s apart, and the robot must not be
+        stopped between every two of them."""
+        if len(self.geometry_periods) < 3:
+            return self.watchdog_timeout_s
+        return max(self.watchdog_timeout_s, 3.0 * float(np.median(self.geometry_periods)))
+
     def _watchdog(self) -> None:
         if self.last_geometry_time is None:
             return  # nothing to guard before the first geometry
         now = self.get_clock().now().nanoseconds
-        if (now - self.last_geometry_time) * 1e-9 <= self.watchdog_timeout_s:
+        timeout = self._watchdog_s()
+        if (now - self.last_geometry_time) * 1e-9 <= timeout:
             return
         last_zero = self.stale and self.prev_cmd == (0.0, 0.0) and self.prev_cmd_time is not None \
-            and (now - self.prev_cmd_time) * 1e-9 < self.watchdog_timeout_s
+            and (now - self.prev_cmd_time) * 1e-9 < timeout
         if last_zero:
             return  # repeat the zero once per timeout, not at every tick
         if not self.stale:
             self.stale = True
             self.diag.count('watchdog_stops')
-            why = (f'no two_view/geometry for {self.watchdog_timeout_s:g} s: '
+            why = (f'no two_view/geometry for {timeout:g} s: '
                    'zero velocity until it returns')
             self.get_logger().warn(why)
             self.diag.set_state(Diagnostics.WARN, why)

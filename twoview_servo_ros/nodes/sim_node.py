@@ -34,7 +34,8 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Optional
+from collections import deque
+from typing import Any, Optional
 
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
@@ -100,6 +101,10 @@ class SimNode(Node):
         self.lockstep_timeout_s = float(d('lockstep_timeout_s', 2.0,
                                           'wall seconds to wait for cmd_vel in lockstep',
                                           (0.001, 3600.0)))
+        self.latency_s = float(d('camera_latency_s', 0.0, 'seconds from a frame\'s exposure '
+                                 '(its stamp) to its publication, the world moving on '
+                                 'meanwhile: a real camera\'s delay',
+                                 (0.0, 10.0)))
         use_egl = bool(d('use_egl', False, 'render with the EGL plugin (GPU) if available'))
         self.profile = get_profile(str(d(
             'image_profile', 'clean', 'camera realism of the rendered frames: clean | '
@@ -121,6 +126,10 @@ class SimNode(Node):
         self.cmd = (0.0, 0.0)
         self.hold = False
         self.held_frames = 0  # camera periods spent held (the world's own clock stops then)
+        # camera_latency_s: frames exposed, not yet published: (publish at, exposed at,
+        # image), world time; and the world time of the next exposure
+        self.in_flight: deque = deque()
+        self.next_exposure = self.world.sim_time + self.period
         self.cmd_count = 0
         self.awaiting = False
         self.published_at = 0.0
@@ -155,28 +164,57 @@ class SimNode(Node):
 
     # -- stepping ---------------------------------------------------------------------------
     def _advance(self) -> None:
-        """Apply the newest command for one camera period, then publish the new frame."""
+        """Apply the newest command until the next frame is published, then publish it.
+
+        Without ``camera_latency_s`` that is one camera period. With it, frame k is exposed
+        at k periods (rendered then, stamped then) and published ``camera_latency_s`` later,
+        the world moving on meanwhile: the command that answers it acts that much after the
+        exposure, as on a robot. A latency longer than a period leaves several frames in
+        flight, each published in turn. While the robot is held at rest no time passes.
+        """
         self.world.set_command(*self.cmd)
         if self.hold and self.cmd == (0.0, 0.0):
             self.held_frames += 1
-        else:
+            self.in_flight.clear()
+            self.publish_frame()
+            return
+        if self.hold:  # released: exposures start again from now
             self.hold = False
+            self.next_exposure = self.world.sim_time + self.period
+        if self.latency_s <= 0.0:
             self.world.step(self.period)
-        self.publish_frame()
+            self.publish_frame()
+            return
+        while True:
+            t_pub = self.in_flight[0][0] if self.in_flight else math.inf
+            t_next = min(self.next_exposure, t_pub)
+            self.world.step(max(t_next - self.world.sim_time, 0.0))
+            if t_pub <= self.next_exposure:
+                _, t_img, img = self.in_flight.popleft()
+                self.publish_frame((t_img + self.held_frames * self.period, img))
+                return
+            self.in_flight.append((self.next_exposure + self.latency_s,
+                                   self.next_exposure, self._frame()))
+            self.next_exposure += self.period
 
     @property
     def sim_time(self) -> float:
         """Seconds on /clock: the world's physics time plus the time spent held."""
         return self.world.sim_time + self.held_frames * self.period
 
-    def publish_frame(self) -> None:
+    def _frame(self) -> Any:
+        return apply_profile(self.world.render(), self.profile,
+                             frame_rng(self.seed, self.frames), self.phase)
+
+    def publish_frame(self, exposed: Optional[tuple[float, Any]] = None) -> None:
+        """/clock, odom and the frame: the one rendered now, or ``exposed`` (its exposure
+        time and image) taken earlier, stamped then."""
         t = self.sim_time
         stamp = conv.sec_to_stamp(t)
         self.clock_pub.publish(Clock(clock=stamp))
         self._publish_odom(stamp)
-        header = Header(frame_id=CAMERA_FRAME, stamp=stamp)
-        rgb = apply_profile(self.world.render(), self.profile,
-                            frame_rng(self.seed, self.frames), self.phase)
+        t_img, rgb = exposed if exposed is not None else (t, self._frame())
+        header = Header(frame_id=CAMERA_FRAME, stamp=conv.sec_to_stamp(t_img))
         self.image_pub.publish(conv.array_to_image_msg(rgb, 'rgb8', header))
         self.info_pub.publish(conv.camera_to_camera_info(self.camera, header, lens=self.lens))
         self.frames += 1
@@ -218,6 +256,7 @@ class SimNode(Node):
     def _teleport(self, pose: Pose2D, what: str, phase: str, response: Trigger.Response
                   ) -> Trigger.Response:
         self.world.reset(pose)
+        self.in_flight.clear()  # frames of the old place are never published
         self.phase = phase
         self.cmd = (0.0, 0.0)
         self.hold = True

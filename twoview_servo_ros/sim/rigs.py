@@ -145,6 +145,27 @@ class Rig:
             nested.setdefault(sec, {})[name] = val
         return {'/**': {'ros__parameters': nested}}
 
+    def params_document(self, error: Optional[dict[str, float]] = None) -> dict:
+        """The params file of a node graph on this rig: the nodes' belief (``/**``,
+        :meth:`belief`) and the simulator's truth (``/p3dx_sim``: the camera, its mount,
+        lens, rate and delay, the base, the image profile). The camera's compute is the
+        nodes' own there; its delay is ``camera_latency_s``."""
+        doc = self.belief(error)
+        cam = self.camera
+        doc['/p3dx_sim'] = {'ros__parameters': {
+            'camera': {'width': int(cam.width), 'height': int(cam.height),
+                       'hfov_deg': float(cam.hfov_deg),
+                       'distortion_model': cam.distortion_model,
+                       'd': [float(v) for v in cam.d] or [0.0]},
+            'mount': {f.name: float(getattr(self.mount, f.name))
+                      for f in dataclasses.fields(MountConfig)},
+            'base': {'time_constant_s': float(self.base.time_constant_s),
+                     'slip_sigma': float(self.base.slip_sigma)},
+            'camera_rate_hz': float(self.clock.camera_hz),
+            'camera_latency_s': float(self.clock.latency_s),
+            'image_profile': self.image_profile}}
+        return doc
+
 
 _SECTIONS = {'camera': CameraRig, 'mount': MountConfig, 'clock': ClockRig, 'base': BaseRig,
              'servo': ServoRig}

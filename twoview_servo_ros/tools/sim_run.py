@@ -69,6 +69,11 @@ log = logging.getLogger('twoview_servo_ros.sim')  # also when run as __main__
 CONTROLLERS = {'switching': None, 'epipolar': 'epipolar', 'homography': 'homography'}
 
 
+def _rig(args: argparse.Namespace) -> Any:
+    from ..sim.rigs import load_rig
+    return load_rig(getattr(args, 'rig', 'ideal'))
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return T.subcommand(subparsers, 'sim', 'closed loop in the PyBullet world through the '
                         'ROS 2 nodes (separate processes, lockstep)', __doc__, add_arguments, run)
@@ -105,25 +110,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    'run ends as no_model (none found yet) or target_lost, exit 3 (default: '
                    'controller.give_up_s of the params file, which the controller obeys too)')
     p.add_argument('--image-profile', choices=T.IMAGE_PROFILES,
-                   default='clean', help='camera realism of the rendered frames '
-                   '(sim.image_profiles: noise, blur, JPEG, lighting change)')
+                   default=None, help='camera realism of the rendered frames '
+                   "(sim.image_profiles: noise, blur, JPEG, lighting change; default the "
+                   "rig's, clean for ideal)")
+    p.add_argument('--rig', type=T.rig, default='ideal',
+                   help='the simulated robot (sim.rigs: ideal, typical, harsh, paper, or a rig '
+                   'YAML file): camera mount, lens, rate and delay, base lag and slip, image '
+                   'profile; the nodes believe it. --image-profile and --params override '
+                   'what it sets')
+    p.add_argument('--clock', choices=('lockstep', 'realtime'), default='lockstep',
+                   help="lockstep: the simulator waits for each frame's answer (the nodes' "
+                   "compute costs the robot nothing); realtime: it runs on the wall clock, "
+                   'so compute becomes delay, as on a robot (a run is then not repeatable)')
 
 
 # ----------------------------------------------------------------------------------------------
 # Child processes
 
 
-def node_commands(args: argparse.Namespace, params_file: str) -> dict[str, list[str]]:
+def node_commands(args: argparse.Namespace, params_file: str,
+                  rig_file: Optional[str] = None) -> dict[str, list[str]]:
     """The command line of each node process.
 
-    Overrides are node-qualified (``graph.command``).
+    Overrides are node-qualified (``graph.command``). ``rig_file``: the rig's params
+    (``sim.rigs.Rig.params_document``) between the package defaults and ``params_file``.
     """
     x, z, phi = args.start
+    lockstep = getattr(args, 'clock', 'lockstep') == 'lockstep'
+    sim = {'lockstep': 'true' if lockstep else 'false',
+           'lockstep_timeout_s': float(args.lockstep_timeout),
+           'scene': args.scene, 'seed': int(args.seed), 'start_x': float(x),
+           'start_z': float(z), 'start_phi_deg': float(phi)}
+    if getattr(args, 'image_profile', None) is not None or rig_file is None:
+        sim['image_profile'] = getattr(args, 'image_profile', None) or 'clean'
     sets = {
-        'sim_node': {'lockstep': 'true', 'lockstep_timeout_s': float(args.lockstep_timeout),
-                     'scene': args.scene, 'seed': int(args.seed), 'start_x': float(x),
-                     'start_z': float(z), 'start_phi_deg': float(phi),
-                     'image_profile': getattr(args, 'image_profile', 'clean')},
+        'sim_node': sim,
         'matcher_node': {'use_sim_time': 'true'},
         'estimator_node': {'use_sim_time': 'true'},
         'controller_node': {'use_sim_time': 'true',
@@ -131,8 +152,21 @@ def node_commands(args: argparse.Namespace, params_file: str) -> dict[str, list[
     }
     if getattr(args, 'give_up_s', None) is not None:
         sets['controller_node']['controller.give_up_s'] = float(args.give_up_s)
-    files = core_params.overlay_files(params_file)  # the defaults, then the overlay
+    files: list = core_params.overlay_files(params_file)  # the defaults, then the overlay
+    if rig_file is not None:
+        files.insert(1 if core_params.default_params_path() is not None else 0, rig_file)
     return {mod: graph.command(mod, files, values) for mod, values in sets.items()}
+
+
+def _rig_file(args: argparse.Namespace, log_dir: Path) -> str:
+    """The rig's params file (belief and truth) in the run's log directory."""
+    import yaml
+
+    from ..sim.rigs import load_rig
+    path = Path(log_dir) / 'rig_params.yaml'
+    path.write_text(yaml.safe_dump(load_rig(getattr(args, 'rig', 'ideal')).params_document(),
+                                   sort_keys=False))
+    return str(path)
 
 
 def policy_name(controller: str, params_file: str) -> str:
@@ -566,7 +600,10 @@ def _run(args: argparse.Namespace) -> int:
     reason = 'error'
     error = ''
     extra: dict[str, Any] = {'controller': args.controller, 'scene': args.scene,
-                             'image_profile': getattr(args, 'image_profile', 'clean'),
+                             'image_profile': (getattr(args, 'image_profile', None)
+                                               or _rig(args).image_profile),
+                             'rig': getattr(args, 'rig', 'ideal'),
+                             'clock': getattr(args, 'clock', 'lockstep'),
                              'seed': int(args.seed), 'params_file': params_file,
                              'give_up_s': giveup.give_up_s}
     states: list[dict] = []
@@ -580,7 +617,7 @@ def _run(args: argparse.Namespace) -> int:
             files.append(f)
             rec = stopping.register(replay.start_recorder(args.record, None, env,
                                                           use_sim_time=True, stdout=f))
-        cmds = node_commands(args, params_file)
+        cmds = node_commands(args, params_file, _rig_file(args, log_dir))
         for name, cmd in cmds.items():
             f = open(log_dir / f'{name}.log', 'w')
             files.append(f)
