@@ -45,6 +45,7 @@ FILE_MARKS = {
     'test_sim_loop.py': ('ros', 'sim', 'slow'),
     'test_sim_world.py': ('sim',),
     'test_sim_rig.py': ('sim',),
+    'test_camera_info_nodes.py': ('ros',),
 }
 
 # (file, test name prefix) -> markers, for files that are mostly fast
