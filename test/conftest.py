@@ -73,6 +73,7 @@ TEST_MARKS = {
     ('test_core_scale.py', 'test_a_plane_distance_set_at_half'): ('slow',),
     ('test_core_offset.py', 'test_closed_loop'): ('slow',),
     ('test_core_offset.py', 'test_a_controller_told'): ('slow',),
+    ('test_core_timeline.py', 'test_a_run_200_ms_late'): ('slow',),
     ('test_limits_bind.py', 'test_the_rendered_sweep_run'): ('sim',),
     ('test_limits_bind.py', 'test_synth_and'): ('slow',),
     ('test_limits_bind.py', 'test_the_controller_node'): ('ros',),

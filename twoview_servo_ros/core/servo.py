@@ -125,6 +125,13 @@ class ServoLoop:
             self.halted()
         return v, w, self.state(g.stamp, out, v, w), out
 
+    def tick(self, now: float) -> Optional[tuple[float, float]]:
+        """A command between two frames from the observer's prediction, or None
+        (``SwitchingController.tick``); nothing before the start or after the end."""
+        if not self.started or self.end_reason:
+            return None
+        return self.ctrl.tick(now)
+
     def state(self, stamp: float, out: Optional[ServoOutput], v: float, w: float) -> dict:
         t0 = self.ctrl.t0
         s = {'stamp': stamp, 't_servo': 0.0 if t0 is None else stamp - t0, 'v': v, 'w': w,

@@ -17,9 +17,11 @@ import numpy as np
 
 from .controllers import (EPIPOLAR, HOMOGRAPHY, NO_MODEL, NO_OFFSET, ControllerConfig,
                           EpipolarController, HomographyController, Measurement, Offset,
-                          PoseHomographyController, check_offset)
+                          PoseHomographyController, check_offset, goal_base_to_camera)
 from .geometry_types import TwoViewGeometry
-from .models import pose_from_homography, psi_phi_from_homography
+from .frames import Pose2D
+from .models import (epipoles, homography_elements, pose_from_homography,
+                     psi_phi_from_homography)
 from .p3dx import VelocityLimits, saturate
 from .ranges import range_errors
 from .timeline import CommandTimeline
@@ -245,6 +247,7 @@ class SwitchingController:
         self.timeline: Optional[CommandTimeline] = None
         self._act_prev: Optional[float] = None
         self._act: Optional[float] = None
+        self._last_m: Optional[Measurement] = None  # the last frame's, for tick()
         self._mf: Optional[dict] = None  # alpha-beta state per output: (value, rate, t)
         self.converged = False
         # since when the verdict's measure has been inside each of VERDICT_TIERS
@@ -321,6 +324,7 @@ class SwitchingController:
         act = t if now is None else max(float(now), t)
         self._act = act
         m = self._filter(Measurement.from_geometry(t, g))
+        self._last_m = m if (m.f_valid or m.h_valid) else None
         self._rule.observe(t, m, g)
         self._update_rho(m)
         # the epipoles mean something where the scene has depth off the plane; in a planar
@@ -389,6 +393,46 @@ class SwitchingController:
         self._sent(t, act, v, w)
         return ServoOutput(v, w, delta, phase, self.converged, t, self._measured(m),
                            self._desired(tau, m), why)
+
+    def tick(self, now: float) -> Optional[tuple[float, float]]:
+        """A command between two frames, at ``now``, from the observer's prediction: for a
+        camera slower than the control loop (the paper's robot closed its loop at 0.75 Hz).
+
+        The pose observer carries the base pose from the last frame to ``now`` with the
+        commands sent (``core.timeline``); the outputs of the law in force are what that pose
+        would show (eq. 3's epipoles and eq. 9's h13, h33: the epipoles do not depend on the
+        plane distance, h13 and h33 only through ``d_pi / n_z`` in use), and the law answers
+        them at ``now`` on its own trajectory, saturated like a frame's command. None where
+        there is nothing to predict from: no frame with act times yet (lockstep), no pose
+        observer or no pose yet, no model in force, or the verdict already given. The next
+        frame's correction sees these commands from when they acted."""
+        if (self.timeline is None or self._last_m is None or self.converged
+                or self.delta == NO_MODEL or self.t0 is None
+                or not isinstance(self.hom, PoseHomographyController)
+                or self.hom.pose_estimate is None or self._t_prev is None
+                or not now > (self._act_prev if self._act_prev is not None else self._t_prev)):
+            return None
+        self.hom.lead(self._t_prev, now, self.timeline)
+        pose = self.hom.pose(self._last_m)
+        cam = Pose2D(*goal_base_to_camera(pose, self.offset))
+        m = Measurement(now, **{k: getattr(self._last_m, k)
+                                for k in ('e_cx', 'e_tx', 'h13', 'h33', 'H', 'f_valid',
+                                          'h_valid')})
+        m.H = np.array(m.H, float)
+        if m.f_valid:
+            m.e_cx, m.e_tx = epipoles(cam, self.alpha)
+        if m.h_valid:
+            m.h13, m.h33 = homography_elements(cam, self.hom.d, self.alpha)
+        tau = now - self.t0
+        active = self.epi if self.delta == EPIPOLAR else self.hom
+        v, w = active.compute(tau, m)
+        if not (math.isfinite(v) and math.isfinite(w)):
+            return None
+        if self.limits is not None:
+            dt = min(now - self._act_prev, 1.0) if self._act_prev is not None else 0.1
+            v, w = saturate(v, w, *self.last_cmd, dt, self.limits)
+        self._sent(self._t_prev, now, v, w)
+        return v, w
 
     def _sent(self, t: float, act: float, v: float, w: float) -> None:
         """The command in force from ``act`` on (``t``: its frame's stamp)."""

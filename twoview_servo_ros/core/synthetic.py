@@ -71,6 +71,10 @@ class SynthConfig:
     stop_on_converged: bool = True
     camera_offset: tuple[float, float] = (0.0, 0.0)  # TRUE (forward_m, left_m) on the base
     servo_offset: Optional[tuple[float, float]] = None  # what the servo is told; None: TRUE
+    # a robot's clock: each frame's command acts latency_s after the frame (a whole number of
+    # dt); told_latency: the servo is told when (step's now), as the nodes tell it
+    latency_s: float = 0.0
+    told_latency: bool = True
 
 
 def camera_pose(base: Pose2D, offset: tuple[float, float]) -> Pose2D:
@@ -105,17 +109,27 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
     v = w = 0.0
     rows = []
     n_steps = int(round(cfg.duration / cfg.dt))
+    lag = int(round(cfg.latency_s / cfg.dt))
+    if cfg.latency_s < 0 or abs(lag * cfg.dt - cfg.latency_s) > 1e-9:
+        raise ValueError(f'latency_s ({cfg.latency_s}) must be a non-negative whole number of '
+                         f'dt ({cfg.dt})')
+    sent: list[tuple[float, float]] = []  # the commands, frame by frame
     for k in range(n_steps + 1):
         t = k * cfg.dt
         cur_px, cur_vis = true_cam.project(pts, camera_pose(pose, off), noise_px=cfg.noise_px,
                                            rng=rng)
         both = tgt_vis & cur_vis
-        r = pipe.step_points(cur_px[both], tgt_px[both], t)
+        now = t + cfg.latency_s if lag and cfg.told_latency else None
+        r = pipe.step_points(cur_px[both], tgt_px[both], t, now=now)
         g, out = r.geometry, r.output
+        sent.append((r.v, r.w))
+        # the command in force over the next dt: this frame's, or with a latency the one of
+        # the frame ``lag`` periods ago (zero before the first)
+        v_cmd, w_cmd = sent[k - lag] if k >= lag else (0.0, 0.0)
         # the robot follows the command within its own acceleration limits, as the simulated
         # P3-DX does (sim/world.py): a command the controller drops to zero (no model,
         # converged) is a ramp for the wheels, not a step
-        v, w = saturate(r.v, r.w, v, w, cfg.dt, cfg.limits)
+        v, w = saturate(v_cmd, w_cmd, v, w, cfg.dt, cfg.limits)
         rows.append({'t': t, 'x': pose.x, 'z': pose.z, 'phi': pose.phi, 'v': v, 'w': w,
                      'v_cmd': r.v, 'w_cmd': r.w, 'delta': r.state['delta'],
                      'phase': out.phase if out is not None else r.state['phase'],
@@ -127,6 +141,14 @@ def run_synthetic(cfg: SynthConfig, points: Optional[np.ndarray] = None) -> RunR
         if reason and (reason != 'converged' or cfg.stop_on_converged):
             break
         pose = unicycle_step(pose, v, w, cfg.dt)
+    if lag and rows:
+        # the commands still in flight act, then the robot stands: the run is judged there
+        k = len(sent) - 1
+        for j in range(k - lag, k + 1):
+            v, w = saturate(*(sent[j] if j >= 0 else (0.0, 0.0)), v, w, cfg.dt, cfg.limits)
+            pose = unicycle_step(pose, v, w, cfg.dt)
+        rows.append({**rows[-1], 't': rows[-1]['t'] + (lag + 1) * cfg.dt, 'x': pose.x,
+                     'z': pose.z, 'phi': pose.phi, 'v': v, 'w': w})
     ctrl = pipe.servo.ctrl
     reason = pipe.servo.end_reason or 'timed_out'
     return summarise(rows, cfg.start, ctrl.converged, ctrl.switch_times,

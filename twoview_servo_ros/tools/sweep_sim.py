@@ -73,6 +73,8 @@ AIM_Z_M = 8.0
 HEADING_SPREAD_DEG = 10.0
 CAMERA_HZ = 10.0                          # the default camera rate
 CAMERA_HZ_RANGE = (0.5, 30.0)
+# the control loop's rate where the camera is slower (ticks between frames, not in lockstep)
+CONTROL_HZ = 10.0
 
 
 def sample_starts(n: int, seed: int) -> list[Pose2D]:
@@ -187,6 +189,7 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
     reason = 'timed_out'
     err = ''
     dropped = 0
+    ticks = 0
     settled: Optional[Pose2D] = None
     told = False
     try:
@@ -250,6 +253,17 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
             if s['t_servo'] >= duration:
                 break
             k = clock.next_index()
+            if not lockstep and job.hz < CONTROL_HZ:
+                # a camera slower than the control loop: commands between its frames from
+                # the observer's prediction (ServoLoop.tick), each acting when computed
+                tc = sched.t_act + 1.0 / CONTROL_HZ
+                while tc < clock.exposure(k) - 1e-9:
+                    _drive(steps, pending, tc)
+                    cmd = pipe.servo.tick(tc)
+                    if cmd is not None:
+                        pending.append((tc, *cmd))
+                        ticks += 1
+                    tc += 1.0 / CONTROL_HZ
             _drive(steps, pending, clock.exposure(k))  # through the act times on the way
         if not lockstep or world.lags:
             # where a real robot would stand: the run's end stops it (a zero command, as the
@@ -271,6 +285,7 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
                          'image_profile': job.profile, 'front': job.front, 'rig': rig_name,
                          'end_reason': reason, 'index': job.index,
                          'frames': len(rows), 'frames_dropped': dropped,
+                         'ticks_between_frames': ticks,
                          'camera_hz': job.hz,
                          'latency_s': dataclasses.asdict(job.delays),
                          'belief_error': job.belief_error or {},
