@@ -110,7 +110,13 @@
     camera:
       width: 640
       height: 480
-      hfov_deg: 60.0
+      hfov_deg: 60.0          # of the image as delivered (distorted, with a lens)
+      distortion_model: ''    # the simulated lens: '' | plumb_bob | rational_polynomial | equidistant
+      d: [0.0]                # its coefficients (all zero: none)
+    camera_latency_s: 0.0     # s from a frame's exposure to its publication
+    base:
+      time_constant_s: 0.0    # s, first-order lag of the wheels behind cmd_vel
+      slip_sigma: 0.0         # wheel slip: speed factor 1 + N(0, sigma), held 0.5 s
     start_x: 1.0            # m, paper frame (the paper's real-robot start)
     start_z: -3.0
     start_phi_deg: 0.0
@@ -128,6 +134,8 @@
       cy: 239.0
       width: 640
       height: 480
+      distortion_model: ''  # fallback lens until camera_info: '' | plumb_bob | ...
+      d: [0.0]
 /switching_controller:
   ros__parameters:
     camera:
@@ -135,3 +143,4 @@
     use_stamped: false
     autostart: false
     watchdog_timeout_s: 0.5
+    control_rate_hz: 0.0    # commands between the frames of a slower camera (0: off)

@@ -12,7 +12,10 @@ two_view/geometry, std_msgs/Float64MultiArray, ``GEOMETRY_LAYOUT_VERSION`` = 1, 
     [21] e_cx  [22] e_tx  [23] f_inliers  [24] h_inliers  [25] f_residual_px
     [26] h_residual_px  [27] parallax_px  [28] epipole_jump_px  [29] f_valid  [30] h_valid
 
-  ``stamp_sec`` is the source image's header stamp in seconds. NaN means "not estimated": it is
+  ``stamp_sec`` is the source image's header stamp in seconds. F, H and the epipoles are of
+  the VIRTUAL camera: level, looking along base_link's x, without distortion, with the
+  camera's own K (the estimator undistorts and rotates the matched points first, from
+  camera_info's lens and the ``mount.*`` parameters). NaN means "not estimated": it is
   allowed in F, e_cx, e_tx and f_residual_px only when f_valid = 0, in H and h_residual_px only
   when h_valid = 0, and always in parallax_px and epipole_jump_px. Counts are non-negative
   integers (inliers <= n_matches) and flags 0 or 1. A valid H has h22 = H[1, 1] = 1.
@@ -22,7 +25,8 @@ two_view/geometry, std_msgs/Float64MultiArray, ``GEOMETRY_LAYOUT_VERSION`` = 1, 
 two_view/matches, sensor_msgs/PointCloud2: one point per match, float32 fields ``u_cur,
   v_cur, u_tgt, v_tgt, score`` at offsets 0, 4, 8, 12, 16 (point_step 20), height 1, width N,
   little-endian, is_dense (no NaN rows). Decoding honours any field order, extra fields and a
-  larger point_step.
+  larger point_step. The pixels are RAW: as the camera delivered the image (distorted, in the
+  tilted camera), so a bag replays through any lens and mount the replay is told.
 
 servo/state, std_msgs/Float64MultiArray, ``SERVO_STATE_LAYOUT_VERSION`` = 2, 17 float64::
 

@@ -104,6 +104,7 @@ NODES: dict[str, tuple[tuple[str, ...], dict[str, tuple[Any, Optional[tuple]]]]]
     'switching_controller': (('controller', 'policy', 'mount'), {
         'camera.alpha_x': (500.0, (1.0, 1e5)), 'use_stamped': (False, None),
         'autostart': (False, None), 'watchdog_timeout_s': (0.5, (0.01, 60.0)),
+        'control_rate_hz': (0.0, (0.0, 100.0)),
         **{f'limits.{k}': (float(getattr(_LIM, k)), (1e-3, 100.0))
            for k in ('v_max', 'w_max', 'a_max', 'alpha_max')}}),
     'p3dx_sim': (('mount',), {

@@ -78,6 +78,11 @@ class ControllerNode(Node):
         self.watchdog_timeout_s = float(declare_with_descriptor(
             self, 'watchdog_timeout_s', 0.5,
             'seconds (node clock) without geometry before the robot is stopped', (0.01, 60.0)))
+        self.control_rate_hz = float(declare_with_descriptor(
+            self, 'control_rate_hz', 0.0, 'between the frames of a camera slower than this, '
+            'commands at this rate (node clock) from the pose predicted with the commands sent '
+            '(0: answer frames only; not with the lockstep simulator, whose clock stands still '
+            'between frames)', (0.0, 100.0)))
         lim = {}
         for name in ('v_max', 'w_max', 'a_max', 'alpha_max'):
             lim[name] = float(declare_with_descriptor(
@@ -115,6 +120,8 @@ class ControllerNode(Node):
         period = max(self.watchdog_timeout_s / 5.0, 0.01)
         self.create_timer(period, self._watchdog)  # node clock: sim time under use_sim_time
         self.create_timer(1.0, self._publish_diag_values, clock=steady_clock())
+        if self.control_rate_hz > 0.0:
+            self.create_timer(1.0 / self.control_rate_hz, self._tick)
         if self.autostart:
             self._start()
         else:
@@ -268,6 +275,22 @@ class ControllerNode(Node):
                     'clock? The command is computed as if it acted at the stamp')
             return None
         return stamp + age
+
+    def _tick(self) -> None:
+        """A command between two frames of a slow camera (``control_rate_hz``): the servo's
+        answer to the pose it predicts for now (``ServoLoop.tick``), only while the frames
+        come slower than the control rate and the last one is recent."""
+        if self.stale or self.camera_error or len(self.geometry_periods) < 3:
+            return
+        if float(np.median(self.geometry_periods)) < 1.5 / self.control_rate_hz:
+            return  # the camera is as fast as the control rate: frames answer themselves
+        now = self.get_clock().now().nanoseconds
+        if self.prev_cmd_time is not None and \
+                (now - self.prev_cmd_time) * 1e-9 < 0.5 / self.control_rate_hz:
+            return  # a frame was just answered
+        cmd = self.loop.tick(now * 1e-9)
+        if cmd is not None:
+            self._publish_cmd(*cmd)
 
     def _watchdog_s(self) -> float:
         """``watchdog_timeout_s``, or three frame periods of the geometry seen so far where
