@@ -193,8 +193,8 @@ class SimNode(Node):
                 _, t_img, img = self.in_flight.popleft()
                 self.publish_frame((t_img + self.held_frames * self.period, img))
                 return
-            self.in_flight.append((self.next_exposure + self.latency_s,
-                                   self.next_exposure, self._frame()))
+            self.in_flight.append((self.next_exposure + self.latency_s, self.next_exposure,
+                                   (self._frame(), self.world.pose(), self.world.twist())))
             self.next_exposure += self.period
 
     @property
@@ -208,12 +208,17 @@ class SimNode(Node):
 
     def publish_frame(self, exposed: Optional[tuple[float, Any]] = None) -> None:
         """/clock, odom and the frame: the one rendered now, or ``exposed`` (its exposure
-        time and image) taken earlier, stamped then."""
+        time, and the image, pose and twist of then) taken earlier, all stamped then: odom is
+        the ground truth at the frame's stamp, as the evaluator pairs them."""
         t = self.sim_time
         stamp = conv.sec_to_stamp(t)
         self.clock_pub.publish(Clock(clock=stamp))
-        self._publish_odom(stamp)
-        t_img, rgb = exposed if exposed is not None else (t, self._frame())
+        if exposed is None:
+            t_img, rgb = t, self._frame()
+            self._publish_odom(stamp)
+        else:
+            t_img, (rgb, pose, twist) = exposed
+            self._publish_odom(conv.sec_to_stamp(t_img), pose, twist)
         header = Header(frame_id=CAMERA_FRAME, stamp=conv.sec_to_stamp(t_img))
         self.image_pub.publish(conv.array_to_image_msg(rgb, 'rgb8', header))
         self.info_pub.publish(conv.camera_to_camera_info(self.camera, header, lens=self.lens))
@@ -223,10 +228,12 @@ class SimNode(Node):
         self.diag.set_value('sim_time', f'{t:.3f}')
         self.diag.set_value('frames', self.frames)
 
-    def _publish_odom(self, stamp) -> None:
-        v, w = self.world.twist()
+    def _publish_odom(self, stamp, pose: Optional[Pose2D] = None,
+                      twist: Optional[tuple[float, float]] = None) -> None:
+        v, w = twist if twist is not None else self.world.twist()
         self.odom_pub.publish(conv.odometry_to_msg(
-            self.world.pose(), v, w, Header(frame_id=ODOM_FRAME, stamp=stamp), BASE_FRAME))
+            pose if pose is not None else self.world.pose(), v, w,
+            Header(frame_id=ODOM_FRAME, stamp=stamp), BASE_FRAME))
 
     def _on_cmd(self, msg: Twist) -> None:
         v, w = conv.twist_from_msg(msg)
