@@ -52,6 +52,23 @@ def test_lockstep_runs_are_deterministic(tmp_path):
     assert np.hypot(*(ta[n - 1, 1:3] - ta[0, 1:3])) > 1e-3
 
 
+def test_a_typical_rig_through_the_nodes_is_deterministic_and_late(tmp_path):
+    """The typical rig through the node processes in lockstep: the camera pitched and
+    distorted on the simulator, each frame published 100 ms after its exposure, the base
+    lagging. Two runs give the same trajectory, every frame's stamp is its exposure (the
+    odom paired with it is the pose then), and the robot moves."""
+    a = run_sim(tmp_path, 'ta', 109, '--duration', '2', '--rig', 'typical')
+    b = run_sim(tmp_path, 'tb', 109, '--duration', '2', '--rig', 'typical')
+    assert a['rig'] == 'typical' and a['image_profile'] == 'realistic'
+    ta, tb = np.array(a['trajectory']), np.array(b['trajectory'])
+    n = min(len(ta), len(tb))
+    assert n >= 25  # 15 Hz
+    assert np.abs(ta[:n, :4] - tb[:n, :4]).max() <= 1e-6
+    assert np.hypot(*(ta[n - 1, 1:3] - ta[0, 1:3])) > 1e-3
+    periods = np.diff(ta[:n, 0])
+    assert np.allclose(periods, 1.0 / 15.0, atol=1e-6)
+
+
 def test_closed_loop_from_an_untuned_start(tmp_path):
     """The rendered loop through the four node processes with the package defaults, from
     (-1.5, -4, -8 deg) in the mixed scene: not the demo's start, and the one the old per-start
