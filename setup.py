@@ -21,7 +21,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
     ],
     package_data={package_name: ['sim/assets/*.urdf', 'sim/assets/rigs/*.yaml',
-                                'config/*.yaml']},
+                                 'config/*.yaml']},
     include_package_data=True,
     python_requires='>=3.10',
     # The ROS 2 client library is NOT an install requirement: a user with an apt-installed

@@ -125,7 +125,7 @@ def test_sweep_cli_passes_the_profile_and_reports_it(monkeypatch, tmp_path, caps
     assert rep['image_profile'] == 'realistic' and rep['scene'] == 'photo'
     got.clear()
     assert cli.main(['sweep', '--world', 'sim', '--n', '1', '-q']) == 0
-    assert got[0].image_profile == 'clean'
+    assert got[0].profile == 'clean'
     capsys.readouterr()
     assert cli.main(['sweep', '--n', '1', '--image-profile', 'harsh', '-q']) == 2
     assert '--world sim' in capsys.readouterr().err
