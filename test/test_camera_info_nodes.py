@@ -14,7 +14,6 @@ import pytest
 
 import rclpy
 from geometry_msgs.msg import Twist
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, PointCloud2
@@ -35,11 +34,8 @@ CAM = PinholeCamera.from_fov(60.0, 640, 480)
 
 
 @pytest.fixture
-def ctx():
-    c = Context()
-    rclpy.init(context=c, domain_id=DOMAIN_ID)
-    yield c
-    rclpy.try_shutdown(context=c)
+def ctx(ros_context):
+    return ros_context(DOMAIN_ID)
 
 
 def _spin(ex, cond, timeout_s):

@@ -82,8 +82,14 @@ def _meas(pose, t=0.0, d=8.0):
 def test_alignment_reproduces_the_active_command(x, z, phi, v, w):
     """Section 5: the inactive law, aligned, commands exactly the active velocities."""
     cfg = ControllerConfig()
-    m = _meas(Pose2D(x, z, phi))
-    for ctrl in (EpipolarController(cfg, A), HomographyController(cfg, A)):
+    assert_alignment_reproduces(cfg, _meas(Pose2D(x, z, phi)), v, w)
+
+
+def assert_alignment_reproduces(cfg, m, v, w, offset=(0.0, 0.0)) -> None:
+    """Each Table 1 law (camera ``offset`` from the axle), aligned to (v, w) at the
+    measurement ``m``, commands (v, w) (outside the epipolar law's damped region)."""
+    for ctrl in (EpipolarController(cfg, A, camera_offset=offset),
+                 HomographyController(cfg, A, camera_offset=offset)):
         if isinstance(ctrl, HomographyController):
             ctrl.update_psi(0.0, -math.atan(m.e_tx / A))
         ctrl.start(0.0, m)

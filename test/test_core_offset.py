@@ -117,21 +117,11 @@ def test_the_offset_laws_invert_l_eff():
        v=st.floats(-0.5, 0.5), w=st.floats(-0.3, 0.3), off=offsets)
 def test_alignment_with_offset_reproduces_the_active_command(x, z, phi, v, w, off):
     """Section 5 with the offset: align() inverts what compute() applies (N^-1 included)."""
+    from test_core_control import assert_alignment_reproduces
     cfg = ControllerConfig()
     cam = _cam(Pose2D(x, z, phi), off)
     assume(cam.z < -1.0)
-    m = _meas(cam, cfg.d_over_nz)
-    for ctrl in (EpipolarController(cfg, A, camera_offset=off),
-                 HomographyController(cfg, A, camera_offset=off)):
-        if isinstance(ctrl, HomographyController):
-            ctrl.update_psi(0.0, -math.atan(m.e_tx / A))
-        ctrl.start(0.0, m)
-        if isinstance(ctrl, EpipolarController) and abs(math.sin(math.atan(m.e_cx / A))) < 0.1:
-            continue  # damped region: L_F^-1 is not invertible at e_cx = 0 exactly
-        ctrl.align(3.0, m, v, w)
-        ctrl.activate(3.0)
-        vv, ww = ctrl.compute(3.0, m)
-        assert vv == pytest.approx(v, abs=1e-9) and ww == pytest.approx(w, abs=1e-9)
+    assert_alignment_reproduces(cfg, _meas(cam, cfg.d_over_nz), v, w, off)
 
 
 # ------------------------------------------------------------------ camera <-> base

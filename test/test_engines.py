@@ -148,15 +148,6 @@ def test_the_cli_sweep_on_dask_matches_the_local_pool(tmp_path):
 def test_a_rendered_run_leaves_nothing_to_the_next_in_its_process():
     """A worker runs job after job in one world (building one takes seconds): a run must not
     depend on the runs before it in that process (the world's clock runs on)."""
-    first, second = sweep_sim.jobs_for(2, 4, 'mixed', None, None, duration_s=1.5)
-
-    def without_wall(s):
-        return json.dumps({k: v for k, v in s.items() if k != 'wall_s'}, sort_keys=True)
-
-    sweep_sim._WORLDS.clear()
-    fresh = sweep_sim.run_rendered(second)
-    sweep_sim._WORLDS.clear()
-    sweep_sim.run_rendered(first)
-    after = sweep_sim.run_rendered(second)
-    assert fresh['end_reason'] != 'error', fresh.get('error')
-    assert without_wall(after) == without_wall(fresh)
+    from test_sweep_sim import assert_the_run_is_its_jobs_alone
+    assert_the_run_is_its_jobs_alone(*sweep_sim.jobs_for(2, 4, 'mixed', None, None,
+                                                         duration_s=1.5))

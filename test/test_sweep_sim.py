@@ -246,12 +246,16 @@ def test_a_run_with_latency_leaves_nothing_to_the_next_in_its_process():
     """Act times between the physics substeps and a 7 Hz camera (a period of 34.3 substeps)
     must not shift the grid of the next run in the same world: it steps whole substeps on
     its own clock."""
-    import json
-
     from twoview_servo_ros.core.latency import LatencyModel
     odd, second = S.jobs_for(2, 4, 'mixed', None, None, duration_s=1.5, camera_hz=7.0,
                              latency=LatencyModel(0.013, 0.117, 0.011))
     assert odd.camera_hz == 7.0 and odd.latency.detect_s == 0.117
+    assert_the_run_is_its_jobs_alone(odd, second)
+
+
+def assert_the_run_is_its_jobs_alone(first, second) -> None:
+    """``second`` in a fresh world and after ``first`` in the same world: the same run."""
+    import json
 
     def without_wall(s):
         return json.dumps({k: v for k, v in s.items() if k != 'wall_s'}, sort_keys=True)
@@ -259,7 +263,7 @@ def test_a_run_with_latency_leaves_nothing_to_the_next_in_its_process():
     S._WORLDS.clear()
     fresh = S.run_rendered(second)
     S._WORLDS.clear()
-    S.run_rendered(odd)
+    S.run_rendered(first)
     after = S.run_rendered(second)
     assert fresh['end_reason'] != 'error', fresh.get('error')
     assert without_wall(after) == without_wall(fresh)
