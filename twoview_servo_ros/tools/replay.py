@@ -63,6 +63,7 @@ from .. import graph, layouts
 from ..bag import BagError, BagReader, BagWriter, qos_profile_yaml
 from ..bag import messages as M
 from ..core.camera import PinholeCamera
+from ..core.lens import Lens
 from ..core.geometry_types import TwoViewGeometry
 from ..core.outcome import EXIT_BAD_INPUT, EXIT_RUNTIME
 from ..core.p3dx import VelocityLimits
@@ -158,13 +159,14 @@ def replay_frames(frames: Iterable[tuple[int, np.ndarray, bool]],
                   target: tuple[np.ndarray, bool], camera: PinholeCamera, configs: Mapping,
                   limits: VelocityLimits = VelocityLimits(),
                   start_ns: Optional[int] = None,
-                  stop_ns: Optional[int] = None) -> Iterator[ReplayedFrame]:
+                  stop_ns: Optional[int] = None, lens: Lens = Lens()) -> Iterator[ReplayedFrame]:
     """Run the node pipeline over ``frames`` (header stamp ns, image, rgb), open loop.
 
     The servo starts at the first frame stamped >= ``start_ns`` (the first frame if None)
-    and is stopped, as by the stop service, from the frame stamped ``stop_ns`` on.
+    and is stopped, as by the stop service, from the frame stamped ``stop_ns`` on. ``lens``:
+    the recorded camera_info's (the raw pixels are undistorted as the estimator node does).
     """
-    pipe = Pipeline(configs, camera, limits)
+    pipe = Pipeline(configs, camera, limits, lens=lens)
     pipe.set_target(*target)
     for stamp_ns, image, rgb in frames:
         if stop_ns is not None and stamp_ns >= stop_ns:
@@ -184,6 +186,7 @@ class Recorded:
 
     frames: list = field(default_factory=list)       # (header ns, bag ns) of each image
     camera: Optional[PinholeCamera] = None
+    lens: Lens = Lens()
     target_msg: Any = None
     states: list = field(default_factory=list)       # servo-state dicts
     cmds: list = field(default_factory=list)         # (bag ns, header ns or None, v, w)
@@ -219,6 +222,7 @@ def read_run(path: str, need_images: bool) -> Recorded:
                     rec.frames.append((M.header_stamp_ns(msg), m.stamp_ns))
                 elif kind == CAMERA_INFO and rec.camera is None:
                     rec.camera = M.camera_info_to_camera(msg)
+                    rec.lens = M.camera_info_to_lens(msg)
                 elif kind == TARGET:
                     rec.target_msg = msg
                 elif kind == STATE:
@@ -414,7 +418,7 @@ def replay(args: argparse.Namespace) -> int:
         images = (f for f in images if f[0] in answered)
     try:
         frames = list(replay_frames(images, target, rec.camera, configs, limits, start_ns,
-                                    stop_ns))
+                                    stop_ns, rec.lens))
     except ValueError as exc:  # an undecodable image, a target without features
         raise ReplayError(str(exc)) from exc
     recorded = recorded_commands(rec)
