@@ -48,6 +48,7 @@ run's ``error``).
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 import traceback
@@ -131,8 +132,9 @@ class RenderedRun:
             raise ValueError(f'latency must be a core.latency.LatencyModel, got '
                              f'{self.latency!r}')
 
-    @property
+    @functools.cached_property
     def the_rig(self) -> Rig:
+        """The rig, read once per job: ``frame`` asks for its profile at every frame."""
         return load_rig(self.rig)
 
     @property
