@@ -554,9 +554,7 @@ class PoseHomographyController(HomographyController):
         bridged = self._obs_t is not None and 0.0 < frame_dt <= MAX_PREDICT_S
         if timeline is None:
             if bridged and self._obs is not None:
-                x, z, phi = self._obs
-                self._obs = (x - math.sin(phi) * v * frame_dt, z + math.cos(phi) * v * frame_dt,
-                             phi + w * frame_dt)
+                self._obs = _unicycle(self._obs, v, w, frame_dt)
             self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan, w)
         else:
             pieces = timeline.pieces(self._obs_t, t) if bridged else [(t, 0.0, v, w)]
