@@ -50,6 +50,9 @@
       converge_h13_px: 2.0  # px: verdict, homography_law 'paper': |h13| inside this
       converge_h33: 0.002  # verdict, homography_law 'paper': |h33 - 1| inside this
       converge_hold_s: 2.0  # s: how long the verdict waits inside the inner tier
+      reapproach_e0: 5.0  # parked beside the goal, back off to a point this many fade distances (pose_e0) behind it and re-approach (0: never)
+      reapproach_after_s: 10.0  # s: parked beside the goal (outside the tolerances) this long before backing off
+      reapproach_max: 2  # back-offs at most per run
       give_up_s: 5.0  # s: no valid model for this long: the run ends (no_model or target_lost) and the robot stops
     policy:
       name: inliers  # how the model is selected: inlier support, parallax, epipole jumps, a fixed schedule, or one law alone

@@ -610,6 +610,9 @@ def test_inlier_policy_does_not_chatter_on_hovering_counts():
     assert _switches('inliers', counts) == 1
 
 
+NO_REAPPROACH = ControllerConfig(reapproach_e0=0.0)
+
+
 def _plane_view(t, pose):
     """The homography alone, exact, of the plane 8 m ahead seen from ``pose`` at time t."""
     H = homography(pose, np.array([0.0, 0.0, -1.0]), 8.0, A)
@@ -646,13 +649,15 @@ def test_verdict_tiers():
     assert out is None
 
 
-def _park(start, tiers=None, t_end: float = 60.0):
+def _park(start, tiers=None, t_end: float = 60.0, config: ControllerConfig = NO_REAPPROACH,
+          phases: set | None = None):
     """A robot moved by its own commands (unicycle, exact images of the plane, homography law
-    alone): (servo time of the verdict or None, final pose)."""
+    alone): (servo time of the verdict or None, final pose); ``phases`` collects the phases
+    of the controller's outputs."""
     from twoview_servo_ros.core import switching
     from twoview_servo_ros.core.frames import unicycle_step
     from twoview_servo_ros.core.switching import PolicyConfig
-    ctrl = SwitchingController(ControllerConfig(), A, PolicyConfig(name='homography'))
+    ctrl = SwitchingController(config, A, PolicyConfig(name='homography'))
     saved = switching.VERDICT_TIERS
     if tiers is not None:
         switching.VERDICT_TIERS = tiers
@@ -661,6 +666,8 @@ def _park(start, tiers=None, t_end: float = 60.0):
         for k in range(int(t_end * 10)):
             t = 0.1 * k
             out = ctrl.step(t, _plane_view(t, pose))
+            if phases is not None:
+                phases.add(out.phase)
             if ctrl.converged:
                 return t, pose
             pose = unicycle_step(pose, out.v, out.w, 0.1)
@@ -683,6 +690,29 @@ def test_verdict_fires_for_a_robot_parked_beside_the_goal():
     assert _park(P(0.03, -0.1, 0.0), tiers=moving_tiers)[0] is None
     t, pose = _park(P(0.06, -0.1, 0.0))
     assert t is None and math.hypot(pose.x, pose.z) > 0.04, (t, pose)
+
+
+def test_reapproach_removes_a_lateral_residual_the_posture_law_leaves():
+    """Parked 4.6 cm beside the goal (outside the tolerances, the verdict rightly silent:
+    the test above), the controller backs off to a point behind the goal and drives at it
+    anew (``reapproach_*``): it ends within a quarter of the tolerance, with the verdict, and
+    said so on its phase. Without it (``reapproach_e0: 0``) it stays parked there."""
+    phases: set = set()
+    t, pose = _park(P(0.06, -0.1, 0.0), t_end=120.0, config=ControllerConfig(),
+                    phases=phases)
+    assert t is not None, pose
+    assert math.hypot(pose.x, pose.z) < 0.01 and abs(math.degrees(pose.phi)) < 0.25, pose
+    assert 'reapproach' in phases
+    t, pose = _park(P(0.06, -0.1, 0.0), t_end=120.0)
+    assert t is None and math.hypot(pose.x, pose.z) > 0.04, (t, pose)
+
+
+def test_no_reapproach_inside_the_tolerances():
+    """Parked 2.3 cm beside the goal (inside the tolerances, at rest) the verdict fires as
+    before, with no back-off first: the re-approach is for what the verdict refuses."""
+    phases: set = set()
+    t, pose = _park(P(0.03, -0.1, 0.0), config=ControllerConfig(), phases=phases)
+    assert t is not None and 'reapproach' not in phases, (t, phases)
 
 
 def test_at_rest_does_not_depend_on_the_hold_time():

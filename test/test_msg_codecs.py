@@ -195,5 +195,5 @@ def test_delta_codes_and_phase_names_are_the_core_ones() -> None:
     assert (layouts.DELTA_EPIPOLAR, layouts.DELTA_HOMOGRAPHY, layouts.DELTA_NONE) == \
         (EPIPOLAR, HOMOGRAPHY, NO_MODEL) == (1, 0, -1)  # the paper's delta
     # the wire codes of servo/state v2 (phase_code = index): pinned, a reorder breaks bags
-    assert layouts.SERVO_PHASES == ('idle', 'pre', 'tracking', 'final', 'stopped')
+    assert layouts.SERVO_PHASES == ('idle', 'pre', 'tracking', 'final', 'stopped', 'reapproach')
     assert set(PHASES.values()) == set(layouts.SERVO_PHASES)

@@ -59,6 +59,11 @@ FOCAL_MAX_TILT = (0.1, 0.2)
 # does, so it takes the same frames as evidence: in the rendered general scene the rest left
 # runs parked 2-3 cm off and timing out (README, Results).
 SCALE_MAX_TILT = FOCAL_MAX_TILT
+# The re-approach (PoseHomographyController._update_via): the back-off ends within this
+# fraction of its distance from the point behind the goal (the rest of the way the law would
+# close slowly, v = gamma e), or after this many time constants 1 / pose_gamma of the law.
+REAPPROACH_REACHED = 0.3
+REAPPROACH_TIMEOUT_GAINS = 4.0
 
 
 Offset = tuple[float, float]
@@ -162,6 +167,9 @@ class ControllerConfig:
     converge_h13_px: float = 2.0
     converge_h33: float = 0.002
     converge_hold_s: float = 2.0
+    reapproach_e0: float = 5.0
+    reapproach_after_s: float = 10.0
+    reapproach_max: int = 2
     give_up_s: float = DEFAULT_GIVE_UP_S
 
     def __post_init__(self) -> None:
@@ -522,6 +530,12 @@ class PoseHomographyController(HomographyController):
         self._lead: Optional[tuple[float, float, float]] = None  # the pose at 'now'
         self.scale = PlaneScaleEstimator(config.d_over_nz, offset=self.camera_offset)
         self._scale_latched = config.scale_online
+        # the re-approach (:meth:`_update_via`): the distance behind the goal of the point
+        # the law drives to instead of the goal while backing off, None while the goal is
+        self.via_m: Optional[float] = None
+        self._via_since: Optional[float] = None
+        self._parked_since: Optional[float] = None
+        self.reapproaches = 0
 
     def observe(self, t: float, m: Measurement, v: float, w: float,
                 structure: bool = False, timeline: Optional[CommandTimeline] = None) -> None:
@@ -547,8 +561,6 @@ class PoseHomographyController(HomographyController):
         correction gains are per 10 Hz frame, the same per second at other rates
         (:func:`core.timeline.gain_for`).
         """
-        c = self.cfg
-        off = self.camera_offset
         self._lead = None
         frame_dt = t - self._obs_t if self._obs_t is not None else math.nan
         bridged = self._obs_t is not None and 0.0 < frame_dt <= MAX_PREDICT_S
@@ -564,6 +576,13 @@ class PoseHomographyController(HomographyController):
                 self.scale.predict(t_end, vi, self._obs[2] if self._obs is not None
                                    else math.nan, wi)
         self._obs_t = t
+        self._correct(t, m, structure, frame_dt)
+        self._update_via(t)
+
+    def _correct(self, t: float, m: Measurement, structure: bool, frame_dt: float) -> None:
+        """The observer's correction by this frame's H (:meth:`observe`)."""
+        c = self.cfg
+        off = self.camera_offset
         if not m.h_valid:
             return
         self._update_focal(m)
@@ -587,6 +606,45 @@ class PoseHomographyController(HomographyController):
         dphi = wrap_angle(meas[2] - phi)
         kx, kp = gain_for(c.pose_filter_xz, frame_dt), gain_for(c.pose_filter_phi, frame_dt)
         self._obs = (x + kx * (meas[0] - x), z + kx * (meas[1] - z), phi + kp * dphi)
+
+    def _update_via(self, t: float) -> None:
+        """Back off and re-approach when parked beside the goal (``reapproach_*``).
+
+        Inside the fade zone the posture law no longer steers toward the goal's bearing
+        (:meth:`_aicardi`), so a lateral residual left there stays: the law closes the
+        distance along the heading and stops beside the goal, the direction a nonholonomic
+        base cannot move. Parked so (the goal's distance along the heading closed to half
+        the position tolerance, within two fade distances, outside the tolerances) for
+        ``reapproach_after_s``, the law's goal becomes the point ``reapproach_e0`` fade
+        distances straight behind the goal (the goal heading): the robot backs to it, where
+        the goal's bearing is well measured again, and once within ``REAPPROACH_REACHED`` of
+        that distance from it (or after ``REAPPROACH_TIMEOUT_GAINS / pose_gamma`` seconds)
+        drives at the goal anew, with the lateral residual now a bearing the law corrects.
+        At most ``reapproach_max`` times a run. The verdict is on the goal throughout.
+        """
+        c = self.cfg
+        if c.reapproach_e0 <= 0 or self._obs is None:
+            return
+        x, z, phi = self._obs
+        if self.via_m is not None:
+            b = self.via_m
+            if (math.hypot(x, z + b) < REAPPROACH_REACHED * b
+                    or t - self._via_since > REAPPROACH_TIMEOUT_GAINS / c.pose_gamma):
+                self.via_m = self._via_since = self._parked_since = None
+            return
+        e = math.hypot(x, z)
+        along = x * math.sin(phi) - z * math.cos(phi)  # the goal's distance along the heading
+        outside = e >= c.converge_pose_m or abs(math.degrees(phi)) >= c.converge_phi_deg
+        if (outside and e < 2.0 * self.fade_m and abs(along) < 0.5 * c.converge_pose_m
+                and self.reapproaches < c.reapproach_max):
+            if self._parked_since is None:
+                self._parked_since = t
+            elif t - self._parked_since >= c.reapproach_after_s:
+                self.via_m = c.reapproach_e0 * self.fade_m
+                self._via_since = t
+                self.reapproaches += 1
+        else:
+            self._parked_since = None
 
     def lead(self, t: float, now: float, timeline: CommandTimeline) -> None:
         """The observed pose carried from the frame's stamp ``t`` to ``now``, when the next
@@ -770,6 +828,8 @@ class PoseHomographyController(HomographyController):
         direction from chattering.
         """
         x, z, phi = self.pose(m)
+        if self.via_m is not None:  # backing off to re-approach (_update_via)
+            z += self.via_m
         along = -(x * -math.sin(phi) + z * math.cos(phi))  # goal's distance along the heading
         e = math.hypot(x, z)
         lim = 0.2 * e

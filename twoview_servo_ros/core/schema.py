@@ -110,6 +110,12 @@ DOCS: dict[str, Doc] = {
     _C + 'converge_h13_px': Doc('px', "verdict, homography_law 'paper': |h13| inside this"),
     _C + 'converge_h33': Doc('', "verdict, homography_law 'paper': |h33 - 1| inside this"),
     _C + 'converge_hold_s': Doc('s', 'how long the verdict waits inside the inner tier'),
+    _C + 'reapproach_e0': Doc('', 'parked beside the goal, back off to a point this many '
+                                  'fade distances (pose_e0) behind it and re-approach (0: '
+                                  'never)'),
+    _C + 'reapproach_after_s': Doc('s', 'parked beside the goal (outside the tolerances) this '
+                                        'long before backing off'),
+    _C + 'reapproach_max': Doc('', 'back-offs at most per run'),
     _C + 'give_up_s': Doc('s', 'no valid model for this long: the run ends (no_model or '
                                'target_lost) and the robot stops'),
     # -- policy: which model drives (section 5)

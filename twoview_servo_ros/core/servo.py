@@ -18,7 +18,7 @@ from .switching import ServoOutput, SwitchingController
 
 # ServoOutput.phase -> the phase names of the servo/state layout (layouts.SERVO_PHASES)
 PHASES = {'idle': 'idle', 'pre_phase': 'pre', 'main': 'tracking', 'final': 'final',
-          'converged': 'final', 'stopped': 'stopped'}
+          'converged': 'final', 'stopped': 'stopped', 'reapproach': 'reapproach'}
 REQUIRED_FINITE = ('stamp', 't_servo', 'v', 'w')
 
 

@@ -533,6 +533,8 @@ class SwitchingController:
         tr = active.traj
         if tr is None:
             return 'idle'
+        if getattr(active, 'via_m', None) is not None:
+            return 'reapproach'  # backing off to re-approach (PoseHomographyController)
         if tr.has_pre_phase and tau <= tr.t1:
             return 'pre_phase'
         return 'main' if tau <= tr.t2 else 'final'
