@@ -77,6 +77,7 @@ TEST_MARKS = {
     ('test_limits_bind.py', 'test_the_rendered_sweep_run'): ('sim',),
     ('test_limits_bind.py', 'test_synth_and'): ('slow',),
     ('test_limits_bind.py', 'test_the_controller_node'): ('ros',),
+    ('test_launch.py', 'test_sim_teach'): ('ros',),
 }
 
 # fast files' tests that take many seconds each: closed loops of the synthetic scene (one is

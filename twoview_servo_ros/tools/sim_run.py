@@ -130,43 +130,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def node_commands(args: argparse.Namespace, params_file: str,
                   rig_file: Optional[str] = None) -> dict[str, list[str]]:
-    """The command line of each node process.
+    """The command line of each node process: the ``sim`` graph of ``graph.node_specs``, as
+    sim.launch.py starts it, with this command's own settings.
 
     Overrides are node-qualified (``graph.command``). ``rig_file``: the rig's params
     (``sim.rigs.Rig.params_document``) between the package defaults and ``params_file``.
     """
-    x, z, phi = args.start
     lockstep = getattr(args, 'clock', 'lockstep') == 'lockstep'
-    sim = {'lockstep': 'true' if lockstep else 'false',
-           'lockstep_timeout_s': float(args.lockstep_timeout),
-           'scene': args.scene, 'seed': int(args.seed), 'start_x': float(x),
-           'start_z': float(z), 'start_phi_deg': float(phi)}
+    profile = None
     if getattr(args, 'image_profile', None) is not None or rig_file is None:
-        sim['image_profile'] = getattr(args, 'image_profile', None) or 'clean'
-    sets = {
-        'sim_node': sim,
-        'matcher_node': {'use_sim_time': 'true'},
-        'estimator_node': {'use_sim_time': 'true'},
-        'controller_node': {'use_sim_time': 'true',
-                            'policy.name': policy_name(args.controller, params_file)},
-    }
+        profile = getattr(args, 'image_profile', None) or 'clean'
+    sim = graph.sim_settings(args.scene, int(args.seed), tuple(args.start), lockstep,
+                             float(args.lockstep_timeout), profile)
+    controller: dict[str, Any] = {'policy.name': policy_name(args.controller, params_file)}
     if getattr(args, 'give_up_s', None) is not None:
-        sets['controller_node']['controller.give_up_s'] = float(args.give_up_s)
+        controller['controller.give_up_s'] = float(args.give_up_s)
     files: list = core_params.overlay_files(params_file)  # the defaults, then the overlay
     if rig_file is not None:
         files.insert(1 if core_params.default_params_path() is not None else 0, rig_file)
-    return {mod: graph.command(mod, files, values) for mod, values in sets.items()}
+    specs = graph.node_specs('sim', files, use_sim_time=True,
+                             overrides={'sim_node': sim, 'controller_node': controller})
+    return {graph.NODES[s.name]: s.command() for s in specs}
 
 
 def _rig_file(args: argparse.Namespace, log_dir: Path) -> str:
     """The rig's params file (belief and truth) in the run's log directory."""
-    import yaml
-
-    from ..sim.rigs import load_rig
-    path = Path(log_dir) / 'rig_params.yaml'
-    path.write_text(yaml.safe_dump(load_rig(getattr(args, 'rig', 'ideal')).params_document(),
-                                   sort_keys=False))
-    return str(path)
+    return graph.write_rig_params(getattr(args, 'rig', 'ideal'), log_dir)
 
 
 def policy_name(controller: str, params_file: str) -> str:
@@ -188,38 +177,97 @@ def _controller_params(params_file: str) -> dict:
 # The evaluator
 
 
-class Evaluator:
-    """Records servo/state, cmd_vel, odom and /clock in a private rclpy context."""
+class ServoClient:
+    """The servo's services and its ``servo/state``, from a node in a private rclpy context:
+    what the teach step needs (:func:`teach_and_place`; ``sim_teach`` runs it alone).
 
-    def __init__(self, keep_images: bool = False) -> None:
+    ``args``: the process's ROS arguments (remaps, ``__node``), as ``rclpy.init`` takes them.
+    """
+
+    SERVICES = ('go_to_target', 'reset_to_start', 'capture_target', 'start', 'stop')
+
+    def __init__(self, name: str = 'sim_run_evaluator',
+                 args: Optional[list[str]] = None) -> None:
         import rclpy
-        from geometry_msgs.msg import Twist
-        from nav_msgs.msg import Odometry
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import Image
+        from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
 
-        from ..nodes.common import latest_only_qos, transient_local_qos
-
         self.rclpy = rclpy
         self.ctx = Context()
-        rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node('sim_run_evaluator', context=self.ctx)
+        # signals are the caller's (stopping): rclpy's handler would shut the context down
+        rclpy.init(context=self.ctx, args=args, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.ctx)
         self.exec = SingleThreadedExecutor(context=self.ctx)
         self.exec.add_node(self.node)
         self.Trigger = Trigger
         self.states: list[dict] = []
+        self.recording = False
+        self.node.create_subscription(Float64MultiArray, 'servo/state', self._on_state, 100)
+        self.clients = {name: self.node.create_client(Trigger, name) for name in self.SERVICES}
+
+    def _on_state(self, msg: Any) -> None:
+        from ..nodes import conversions as conv
+        s = conv.state_from_msg(msg)
+        s['wall'] = time.monotonic()
+        self.states.append(s)
+
+    def spin(self, seconds: float, interruptible: bool = True) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            if interruptible:
+                stopping.check()  # a Ctrl-C lands here, between callbacks
+            self.exec.spin_once(timeout_sec=max(min(end - time.monotonic(), 0.05), 0.0))
+            if time.monotonic() >= end:
+                return
+
+    def call(self, name: str, timeout_s: float, interruptible: bool = True
+             ) -> tuple[bool, dict[str, Any]]:
+        """Call the Trigger service ``name``: (success, its JSON message decoded)."""
+        cli = self.clients[name]
+        end = time.monotonic() + timeout_s
+        while not cli.service_is_ready():
+            if time.monotonic() > end:
+                raise TimeoutError(f'service {name!r} not available after {timeout_s:g} s')
+            self.spin(0.1, interruptible)
+        fut = cli.call_async(self.Trigger.Request())
+        while not fut.done():
+            if interruptible:
+                stopping.check()
+            if time.monotonic() > end:
+                raise TimeoutError(f'service {name!r} did not answer within {timeout_s:g} s')
+            self.exec.spin_once(timeout_sec=0.05)
+        return trigger_reply(name, fut.result())
+
+    def close(self) -> None:
+        try:
+            self.node.destroy_node()
+        finally:
+            self.rclpy.try_shutdown(context=self.ctx)
+
+
+class Evaluator(ServoClient):
+    """Records servo/state, cmd_vel, odom and /clock in a private rclpy context."""
+
+    def __init__(self, keep_images: bool = False) -> None:
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rclpy.qos import QoSProfile
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Image
+        from std_msgs.msg import Float64MultiArray
+
+        from ..nodes.common import latest_only_qos, transient_local_qos
+
+        super().__init__('sim_run_evaluator')
         self.odom: dict[int, Pose2D] = {}
         self.last_odom: Optional[tuple[int, Pose2D]] = None
         self.clock_wall: dict[int, float] = {}
         self.last_clock_ns = -1
         self.latencies_ms: list[float] = []
         self.commands: list[tuple[int, float, float]] = []  # (/clock ns, v, w) while recording
-        self.recording = False
         # the recent camera frames, to keep the one taught as the target (fault injection)
         self.images: dict[int, Any] = {}
         self.image_sub = (self.node.create_subscription(Image, 'camera/image_raw',
@@ -229,27 +277,18 @@ class Evaluator:
                                                       transient_local_qos())
                            if keep_images else None)
         n = self.node
-        n.create_subscription(Float64MultiArray, 'servo/state', self._on_state, 100)
         # the model health per frame, for the plot (the controller's input, not ground truth)
         n.create_subscription(Float64MultiArray, 'two_view/geometry', self._on_geometry, 100)
         self.health: dict[int, tuple[int, int, int]] = {}
         n.create_subscription(Odometry, 'odom', self._on_odom, 100)
         n.create_subscription(Twist, 'cmd_vel', self._on_cmd, 100)
         n.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(depth=100))
-        self.clients = {name: n.create_client(Trigger, name) for name in
-                        ('go_to_target', 'reset_to_start', 'capture_target', 'start', 'stop')}
         self.cmd_pub = n.create_publisher(Twist, 'cmd_vel', 10)
         self.Twist = Twist
 
     def publish_zero(self) -> None:
         """A zero command straight to the robot (the run is being stopped)."""
         self.cmd_pub.publish(self.Twist())
-
-    def _on_state(self, msg: Any) -> None:
-        from ..nodes import conversions as conv
-        s = conv.state_from_msg(msg)
-        s['wall'] = time.monotonic()
-        self.states.append(s)
 
     def _on_geometry(self, msg: Any) -> None:
         from ..nodes import conversions as conv
@@ -298,39 +337,6 @@ class Evaluator:
         target = self.images[best]
         self.images.clear()
         return target
-
-    def spin(self, seconds: float, interruptible: bool = True) -> None:
-        end = time.monotonic() + seconds
-        while True:
-            if interruptible:
-                stopping.check()  # a Ctrl-C lands here, between callbacks
-            self.exec.spin_once(timeout_sec=max(min(end - time.monotonic(), 0.05), 0.0))
-            if time.monotonic() >= end:
-                return
-
-    def call(self, name: str, timeout_s: float, interruptible: bool = True
-             ) -> tuple[bool, dict[str, Any]]:
-        """Call the Trigger service ``name``: (success, its JSON message decoded)."""
-        cli = self.clients[name]
-        end = time.monotonic() + timeout_s
-        while not cli.service_is_ready():
-            if time.monotonic() > end:
-                raise TimeoutError(f'service {name!r} not available after {timeout_s:g} s')
-            self.spin(0.1, interruptible)
-        fut = cli.call_async(self.Trigger.Request())
-        while not fut.done():
-            if interruptible:
-                stopping.check()
-            if time.monotonic() > end:
-                raise TimeoutError(f'service {name!r} did not answer within {timeout_s:g} s')
-            self.exec.spin_once(timeout_sec=0.05)
-        return trigger_reply(name, fut.result())
-
-    def close(self) -> None:
-        try:
-            self.node.destroy_node()
-        finally:
-            self.rclpy.try_shutdown(context=self.ctx)
 
 
 def trigger_reply(name: str, response: Any) -> tuple[bool, dict[str, Any]]:
