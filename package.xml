@@ -23,6 +23,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-skimage</exec_depend>
+  <!-- launch/*.launch.py: ros2 launch, launch and launch_ros -->
+  <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

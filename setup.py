@@ -7,7 +7,8 @@ from setuptools import find_packages, setup
 
 package_name = 'twoview_servo_ros'
 
-# one executable per node, from the package's process graph (stdlib only at import)
+# one executable per node (and the helpers), from the package's process graph (stdlib
+# only at import)
 NODE_SCRIPTS = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
                                            package_name, 'graph.py'))['entry_points']()
 
@@ -19,6 +20,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
+        # ros2 launch twoview_servo_ros homing.launch.py | sim.launch.py
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     package_data={package_name: ['sim/assets/*.urdf', 'sim/assets/rigs/*.yaml',
                                  'config/*.yaml']},

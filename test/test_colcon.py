@@ -15,7 +15,7 @@ from rclpy.context import Context
 
 ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = ('p3dx_sim', 'feature_matcher', 'model_estimator', 'switching_controller',
-               'bag_record', 'bag_play')
+               'bag_record', 'bag_play', 'sim_teach')
 DOMAIN_ID = 131
 SKIP = shutil.ignore_patterns('.git', '.venv', 'build', 'install', 'log', 'out', '__pycache__',
                               '*.egg-info', '.pytest_cache', '.hypothesis')
@@ -37,6 +37,8 @@ def test_colcon_build_installs_executables_and_ament_index(tmp_path):
     params = inst / 'share' / 'twoview_servo_ros' / 'config' / 'twoview_servo.yaml'
     assert params.is_file()
     assert (params.parent / 'fastdds_one_host.xml').is_file()  # share/ holds the DDS profile
+    launch = inst / 'share' / 'twoview_servo_ros' / 'launch'  # where `ros2 launch` looks
+    assert sorted(p.name for p in launch.iterdir()) == ['homing.launch.py', 'sim.launch.py']
     # run an installed executable as `ros2 run` would after sourcing the workspace
     site = next((inst / 'lib').glob('python3*/site-packages'))
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID),

@@ -8,6 +8,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_flake8():
     r = subprocess.run([sys.executable, '-m', 'flake8', '--max-line-length', '99',
-                        'twoview_servo_ros', 'test', 'setup.py'], cwd=ROOT,
+                        'twoview_servo_ros', 'test', 'launch', 'setup.py'], cwd=ROOT,
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr

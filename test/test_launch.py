@@ -1,12 +1,15 @@
-"""The node specs of the process graph that the launch files and ``twoview-servo sim`` use.
+"""The launch files (launch/*.launch.py) and the node specs of the process graph they use.
 
 The ``launch`` packages are not installed here: the facts live in ``graph`` (node specs per
-graph, launch arguments), which is tested directly.
+graph, launch arguments), which is tested directly; the launch files are parsed, and run once
+against a stand-in ``launch`` that records the actions they make.
 """
 import ast
 import importlib.util
 import subprocess
 import sys
+import tempfile
+import types
 from pathlib import Path
 
 import pytest
@@ -17,6 +20,8 @@ from twoview_servo_ros.core.params import default_params_path
 from twoview_servo_ros.sim.rigs import RIG_NAMES, load_rig
 
 ROOT = Path(__file__).resolve().parents[1]
+LAUNCH_FILES = {'homing': ROOT / 'launch' / 'homing.launch.py',
+                'sim': ROOT / 'launch' / 'sim.launch.py'}
 SIM_TEACH_DOMAIN_ID = 173
 TOPIC_CALLS = ('create_subscription', 'create_publisher')
 
@@ -209,6 +214,97 @@ def test_twoview_servo_sim_starts_the_sim_graph(tmp_path):
         assert cmd[:3] == [sys.executable, '-m', spec.module]
         sets = {cmd[i + 1].split(':=')[0] for i, a in enumerate(cmd) if a == '-p'}
         assert {f'{spec.name}:{k}' for k in spec.overrides} <= sets
+
+
+# ------------------------------------------------------------------------------------------
+# The launch files and setup.py
+
+
+def test_the_launch_files_take_everything_from_the_graph():
+    for g, path in LAUNCH_FILES.items():
+        src = path.read_text()
+        tree = ast.parse(src)
+        compile(tree, str(path), 'exec')
+        consts = {n.targets[0].id: n.value.value for n in tree.body
+                  if isinstance(n, ast.Assign) and isinstance(n.value, ast.Constant)}
+        assert consts['GRAPH'] == g == path.name.split('.')[0]
+        attrs = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)
+                 and isinstance(n.value, ast.Name) and n.value.id == 'graph'}
+        assert {'LAUNCH_ARGUMENTS', 'launch_specs', 'dds_environment'} <= attrs, g
+        # no node, executable or topic named in the file itself
+        strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
+                   and isinstance(n.value, str)}
+        assert not strings & (set(graph.NODES) | set(graph.HELPERS)
+                              | set(graph.TOPIC_USERS)), g
+
+
+def _fake_launch(monkeypatch):
+    """Stand-ins for launch / launch_ros that record what a launch file makes."""
+    def action(kind):
+        class Action:
+            def __init__(self, *args, **kwargs):
+                self.kind, self.args, self.kwargs = kind, args, kwargs
+        Action.__name__ = kind
+        return Action
+
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context.launch_configurations[self.name]
+
+    mods = {'launch': {'LaunchDescription': lambda actions: list(actions)},
+            'launch.actions': {k: action(k) for k in ('DeclareLaunchArgument', 'OpaqueFunction',
+                                                      'SetEnvironmentVariable')},
+            'launch.substitutions': {'LaunchConfiguration': LaunchConfiguration},
+            'launch_ros': {}, 'launch_ros.actions': {'Node': action('Node')}}
+    for name, attrs in mods.items():
+        m = types.ModuleType(name)
+        m.__dict__.update(attrs)
+        monkeypatch.setitem(sys.modules, name, m)
+
+
+@pytest.mark.parametrize('g', ['homing', 'sim'])
+def test_a_launch_file_makes_one_node_per_spec(g, monkeypatch, tmp_path):
+    _fake_launch(monkeypatch)
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))  # the rig file of the launch
+    spec = importlib.util.spec_from_file_location(f'{g}_launch', LAUNCH_FILES[g])
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    desc = mod.generate_launch_description()
+    declared = [a for a in desc if a.kind == 'DeclareLaunchArgument']
+    assert [a.args[0] for a in declared] == [a.name for a in graph.LAUNCH_ARGUMENTS[g]]
+    given = {a.args[0]: a.kwargs['default_value'] for a in declared}
+    given.update(camera_info='/cam/info', params_file='')
+    context = types.SimpleNamespace(launch_configurations=given, environment={})
+    opaque = [a for a in desc if a.kind == 'OpaqueFunction']
+    assert len(opaque) == 1
+    actions = opaque[0].kwargs['function'](context)
+    env = [a for a in actions if a.kind == 'SetEnvironmentVariable']
+    assert [a.args[0] for a in env] == ['FASTRTPS_DEFAULT_PROFILES_FILE']
+    nodes = [a.kwargs for a in actions if a.kind == 'Node']
+    specs = graph.launch_specs(g, given, workdir=tmp_path)
+    assert [n['name'] for n in nodes] == [s.name for s in specs]
+    for n, s in zip(nodes, specs):
+        assert n['package'] == 'twoview_servo_ros' and n['executable'] == s.executable
+        assert n['remappings'] == list(s.remaps)
+        if _module(s) in ('estimator_node', 'controller_node'):
+            assert ('camera/camera_info', '/cam/info') in n['remappings']
+        files = n['parameters'][:len(s.params_files)]  # the rig's is a file per launch
+        assert [Path(f).read_text() for f in files] == \
+            [Path(f).read_text() for f in s.params_files]
+        assert n['parameters'][len(s.params_files):] == ([s.overrides] if s.overrides else [])
+        assert list(n['arguments']) == list(s.arguments)
+
+
+def test_setup_installs_the_launch_files():
+    tree = ast.parse((ROOT / 'setup.py').read_text())
+    src = ast.unparse(tree)
+    assert "('share/' + package_name + '/launch', glob('launch/*.launch.py'))" in src
+    assert sorted(p.name for p in (ROOT / 'launch').glob('*.launch.py')) == \
+        sorted(p.name for p in LAUNCH_FILES.values())
+    assert 'sim_teach = twoview_servo_ros.tools.sim_teach:main' in graph.entry_points()
 
 
 def test_sim_teach_says_which_step_timed_out(child_env):

@@ -216,7 +216,7 @@ _COMMON = (
 )
 _TOPICS = (
     LaunchArgument('image', TOPIC_ARGUMENTS['image'], 'the camera image topic (sensor_msgs/'
-                   'Image; with image_transport compressed, <image>/compressed is read)'),
+                   'Image); its image_transport twin <image>/compressed is renamed with it'),
     LaunchArgument('camera_info', TOPIC_ARGUMENTS['camera_info'],
                    'the camera_info topic (intrinsics and lens of the estimator and controller)'),
     LaunchArgument('cmd_vel', TOPIC_ARGUMENTS['cmd_vel'], 'the velocity command topic'),
