@@ -194,6 +194,7 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
     ticks = 0
     settled: Optional[Pose2D] = None
     told = False
+    pipe = None
     try:
         rig = job.the_rig
         # as the nodes would build them: the rig's belief under the params file
@@ -295,6 +296,9 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
                          'servo_told_act_time': told,
                          'wall_s': time.perf_counter() - t_wall,
                          'min_matches': int(min(r.get('n_matches', 0) for r in rows)),
+                         # back-offs from beside the goal (the posture law's re-approach)
+                         'reapproaches': 0 if pipe is None else int(
+                             getattr(pipe.servo.ctrl.hom, 'reapproaches', 0)),
                          'world': 'sim'}).summary
     if settled is not None:
         # judged where the robot stands once every command has acted and the base is at
@@ -372,6 +376,7 @@ def report(runs: list[dict], **info: Any) -> dict[str, Any]:
         'verdict_precision': float(ok[conv].mean()) if conv.any() else math.nan,
         'verdict_recall': float(conv[ok].mean()) if ok.any() else math.nan,
         'end_reasons': reasons,
+        'reapproached': int(sum(1 for s in runs if s.get('reapproaches', 0))),
     }
 
 
