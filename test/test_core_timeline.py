@@ -2,6 +2,8 @@
 integrating each command from its own act time, and commands between slow frames."""
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -132,3 +134,56 @@ def test_between_slow_frames_the_command_follows_the_prediction():
             assert all(c is not None for c in ticks)
             # the law answers the predicted pose: the commands change between the frames
             assert len({round(c[1], 6) for c in ticks}) > 1
+
+
+def _slow_pipeline(policy: str = ''):
+    """A started pipeline of the defaults (the selection ``policy`` where given) and the
+    exact views of the synthetic mixed scene: (pipe, frame(pose) -> (current, target))."""
+    from twoview_servo_ros.core.camera import PinholeCamera
+    from twoview_servo_ros.core.params import node_configs
+    from twoview_servo_ros.core.pipeline import Pipeline
+    from twoview_servo_ros.core.synthetic import make_scene
+    cam = PinholeCamera.from_fov(60.0)
+    pts = make_scene('mixed', 0)
+    configs, limits = node_configs(None)
+    if policy:
+        configs['policy'] = dataclasses.replace(configs['policy'], name=policy)
+
+    def frame(pose):
+        cur, vc = cam.project(pts, pose)
+        tgt, vt = cam.project(pts, Pose2D(0.0, 0.0, 0.0))
+        return cur[vc & vt], tgt[vc & vt]
+
+    pipe = Pipeline(configs, cam, limits)
+    pipe.start()
+    return pipe, frame
+
+
+def test_between_slow_frames_the_outputs_are_the_measured_ones_moved_on():
+    """tick() answers with the last frame's measured outputs plus what the predicted motion
+    changes in them, not the outputs at the observer's pose: a 2 deg error of the observer's
+    heading (14 px of epipole, ~1 m/s of Table 1's v near the goal) must not show."""
+    from twoview_servo_ros.core import switching
+    pipe, frame = _slow_pipeline()
+    pose = Pose2D(0.4, -3.0, 0.1)
+    for k in range(12):
+        t = k / 0.75
+        pipe.step_points(*frame(pose), t, now=t + 0.1)
+    ctrl = pipe.servo.ctrl
+    assert ctrl.delta == switching.EPIPOLAR
+    t = 11 / 0.75
+
+    def outputs(ctrl, heading_error):
+        x, z, phi = ctrl.hom.pose_estimate
+        ctrl.hom._obs = (x, z, phi + heading_error)
+        seen = []
+        compute = ctrl.epi.compute
+        ctrl.epi.compute = lambda tau, m: (seen.append((m.e_cx, m.e_tx)), compute(tau, m))[1]
+        assert ctrl.tick(t + 0.5) is not None
+        return seen[0]
+
+    right = outputs(copy.deepcopy(ctrl), 0.0)
+    wrong = outputs(copy.deepcopy(ctrl), math.radians(2.0))  # the observer's heading off
+    # at the observer's pose they would be ~20 px apart (alpha tan 2 deg); the increment
+    # over the half second depends on the pose only a little
+    assert wrong == pytest.approx(right, abs=3.0)

@@ -399,10 +399,17 @@ class SwitchingController:
         camera slower than the control loop (the paper's robot closed its loop at 0.75 Hz).
 
         The pose observer carries the base pose from the last frame to ``now`` with the
-        commands sent (``core.timeline``); the outputs of the law in force are what that pose
-        would show (eq. 3's epipoles and eq. 9's h13, h33: the epipoles do not depend on the
-        plane distance, h13 and h33 only through ``d_pi / n_z`` in use), and the law answers
-        them at ``now`` on its own trajectory, saturated like a frame's command. None where
+        commands sent (``core.timeline``); the outputs of the law in force are the last
+        frame's measured ones moved on by what that motion changes in them: eq. 3's epipoles
+        and eq. 9's h13, h33 at the carried pose less the same at the observer's pose at the
+        frame's stamp (the epipoles do not depend on the plane distance, h13 and h33 only
+        through ``d_pi / n_z`` in use). The outputs at the observer's pose itself, as before,
+        carry the observer's error: one degree of heading is 7 px of epipole, and near the
+        goal Table 1's ``L_F^-1`` turns a few pixels into metres per second (its ``rho / sin``),
+        so at 0.75 Hz the command jumped at every frame, from the prediction's outputs to the
+        measured ones, by up to 1 m/s before saturation. The increment is exact for a correct
+        observer and leaves ``now -> stamp`` at the measurement. The law answers them at
+        ``now`` on its own trajectory, saturated like a frame's command. None where
         there is nothing to predict from: no frame with act times yet (lockstep), no pose
         observer or no pose yet, no model in force, or the verdict already given. The next
         frame's correction sees these commands from when they acted."""
@@ -412,6 +419,7 @@ class SwitchingController:
                 or self.hom.pose_estimate is None or self._t_prev is None
                 or not now > (self._act_prev if self._act_prev is not None else self._t_prev)):
             return None
+        ref = Pose2D(*goal_base_to_camera(self.hom.pose_estimate, self.offset))
         self.hom.lead(self._t_prev, now, self.timeline)
         pose = self.hom.pose(self._last_m)
         cam = Pose2D(*goal_base_to_camera(pose, self.offset))
@@ -419,10 +427,16 @@ class SwitchingController:
                                 for k in ('e_cx', 'e_tx', 'h13', 'h33', 'H', 'f_valid',
                                           'h_valid')})
         m.H = np.array(m.H, float)
+        # the frame's measurement moved on by the motion the observer predicts since its
+        # stamp: the observer's own pose is off by its error (a degree of heading is 7 px
+        # of epipole), and read as the outputs it jumped the command at every frame
         if m.f_valid:
-            m.e_cx, m.e_tx = epipoles(cam, self.alpha)
+            (ec, et), (ec0, et0) = epipoles(cam, self.alpha), epipoles(ref, self.alpha)
+            m.e_cx, m.e_tx = m.e_cx + ec - ec0, m.e_tx + et - et0
         if m.h_valid:
-            m.h13, m.h33 = homography_elements(cam, self.hom.d, self.alpha)
+            (h13, h33) = homography_elements(cam, self.hom.d, self.alpha)
+            (h130, h330) = homography_elements(ref, self.hom.d, self.alpha)
+            m.h13, m.h33 = m.h13 + h13 - h130, m.h33 + h33 - h330
         tau = now - self.t0
         active = self.epi if self.delta == EPIPOLAR else self.hom
         v, w = active.compute(tau, m)
