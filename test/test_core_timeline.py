@@ -16,7 +16,8 @@ from twoview_servo_ros.core.controllers import (ControllerConfig, Measurement,
 from twoview_servo_ros.core.frames import Pose2D, unicycle_step
 from twoview_servo_ros.core.models import homography
 from twoview_servo_ros.core.synthetic import SynthConfig, run_synthetic
-from twoview_servo_ros.core.timeline import (REFERENCE_PERIOD_S, CommandTimeline, gain_for)
+from twoview_servo_ros.core.timeline import (REFERENCE_PERIOD_S, CommandTimeline, gain_for,
+                                             noise_gain_for)
 
 ALPHA = 554.256
 
@@ -134,6 +135,39 @@ def test_between_slow_frames_the_command_follows_the_prediction():
             assert all(c is not None for c in ticks)
             # the law answers the predicted pose: the commands change between the frames
             assert len({round(c[1], 6) for c in ticks}) > 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(g=st.floats(0.01, 0.99), dt=st.floats(0.01, 5.0))
+def test_a_noise_gain_keeps_the_balance_of_noise_per_frame_and_drift_per_second(g, dt):
+    """The steady-state Kalman gain of a random walk: ``K^2 / (1 - K)`` in proportion to the
+    frame period, the reference period's gain as it is (10 Hz bit for bit), and never more
+    than the decay-per-second gain of a period longer than the reference."""
+    assert noise_gain_for(g, REFERENCE_PERIOD_S) == g
+    assert noise_gain_for(g, REFERENCE_PERIOD_S + 1e-15) == g
+    k = noise_gain_for(g, dt)
+    assert 0.0 < k < 1.0
+    assert k * k / (1.0 - k) == pytest.approx(g * g / (1.0 - g) * dt / REFERENCE_PERIOD_S,
+                                              rel=1e-6)
+    if dt > REFERENCE_PERIOD_S:
+        assert g <= k <= gain_for(g, dt) + 1e-12
+
+
+def test_at_075_hz_one_bad_h_pose_moves_the_observer_by_a_third_of_its_error():
+    """The paper's camera: frames 4/3 s apart. Decay per second (``gain_for``) took 75 % of
+    a frame's H position and 99 % of its heading, so one bad H of a rendered frame (its
+    heading 3.5 deg off: the lateral position 40 cm off) swung the observer and the law."""
+    cfg = ControllerConfig(focal_online=False, pose_phi_epipoles_m=0.0, pose_phi_h13=False)
+    obs = PoseHomographyController(cfg, ALPHA)
+    truth = Pose2D(0.1, -1.0, 0.0)
+    dt = 1.0 / 0.75
+    for k in range(6):
+        obs.observe(k * dt, _measure(truth), 0.0, 0.0, timeline=CommandTimeline())
+    x0, _, p0 = obs.pose_estimate
+    bad = Pose2D(truth.x + 0.4, truth.z, math.radians(3.5))
+    obs.observe(6 * dt, _measure(bad), 0.0, 0.0, timeline=CommandTimeline())
+    x1, _, p1 = obs.pose_estimate
+    assert abs(x1 - x0) < 0.35 * 0.4 and abs(p1 - p0) < 0.75 * math.radians(3.5)
 
 
 def _slow_pipeline(policy: str = ''):

@@ -38,7 +38,7 @@ from .giveup import DEFAULT_GIVE_UP_S
 from .models import focal_evidence, plane_tilt, pose_from_homography
 from .ranges import range_errors
 from .scale import PlaneScaleEstimator, ScaleEstimate
-from .timeline import MAX_PREDICT_S, CommandTimeline, gain_for
+from .timeline import MAX_PREDICT_S, CommandTimeline, gain_for, noise_gain_for
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
@@ -544,8 +544,10 @@ class PoseHomographyController(HomographyController):
         command acts later than its frame's stamp (a robot's clock). The prediction then
         integrates each command from its own act time, not the last one over the whole frame
         interval. Without it, ``(v, w)`` is in force since the last frame (lockstep). The
-        correction gains are per 10 Hz frame, the same per second at other rates
-        (:func:`core.timeline.gain_for`).
+        correction gains are per 10 Hz frame; at another rate they keep the balance between
+        the per-frame noise of H's pose and the drift of the prediction per second
+        (:func:`core.timeline.noise_gain_for`), not the decay per second (``gain_for``),
+        which at 0.75 Hz took 75 % of one frame's H pose.
         """
         c = self.cfg
         off = self.camera_offset
@@ -585,7 +587,8 @@ class PoseHomographyController(HomographyController):
             return
         x, z, phi = self._obs
         dphi = wrap_angle(meas[2] - phi)
-        kx, kp = gain_for(c.pose_filter_xz, frame_dt), gain_for(c.pose_filter_phi, frame_dt)
+        kx = noise_gain_for(c.pose_filter_xz, frame_dt)
+        kp = noise_gain_for(c.pose_filter_phi, frame_dt)
         self._obs = (x + kx * (meas[0] - x), z + kx * (meas[1] - z), phi + kp * dphi)
 
     def lead(self, t: float, now: float, timeline: CommandTimeline) -> None:

@@ -9,7 +9,9 @@ time its command takes over, not at the exposure (the lead: ``core.controllers``
 
 The correction gains of the filters (the pose observer's, psi's) were tuned per frame at
 10 Hz; :func:`gain_for` turns such a gain into the one for another frame period, so that a
-15 Hz or 0.75 Hz camera is corrected as fast per second as the 10 Hz one.
+15 Hz or 0.75 Hz camera is corrected as fast per second as the 10 Hz one (psi's rate).
+The pose observer's gains average the noise of H's pose, which is per frame, not per
+second: :func:`noise_gain_for` keeps the balance of that noise and the drift per second.
 """
 from __future__ import annotations
 
@@ -33,6 +35,32 @@ def gain_for(gain: float, dt: float) -> float:
     if gain >= 1.0:
         return 1.0
     return 1.0 - (1.0 - gain) ** (dt / REFERENCE_PERIOD_S)
+
+
+def noise_gain_for(gain: float, dt: float) -> float:
+    """A correction gain of a filter that averages per-frame measurement noise, tuned per
+    :data:`REFERENCE_PERIOD_S` frame, for a frame ``dt`` seconds after the last.
+
+    :func:`gain_for` keeps the decay per second, which is right for a lag but not for
+    noise: a 0.75 Hz frame then weighs what thirteen 10 Hz frames weighed together, and
+    its noise is one frame's, not the thirteen's average (at 0.75 Hz the observer took 75 %
+    of each frame's H pose and 99 % of its heading; one H of a rendered frame near the goal
+    with its heading 3.5 deg off moved the observed lateral position by 40 cm). This is the
+    steady-state gain ``K`` of a Kalman filter of a random walk measured with a fixed noise
+    per frame: ``K^2 / (1 - K) = q dt / r``, the diffusion ``q`` per second and the
+    measurement variance ``r`` per frame, their ratio read from the gain ``g`` tuned at the
+    reference period (``q 0.1 / r = g^2 / (1 - g)``). Per frame it grows like ``sqrt(dt)``,
+    not ``dt``: 0.1 -> 0.32 and 0.3 -> 0.71 at 0.75 Hz (``gain_for``: 0.75 and 0.99). A
+    frame period within a microsecond of the reference keeps the gain as it is (the 10 Hz
+    runs stay bit for bit what they were); ``gain >= 1`` (no filtering) stays 1."""
+    if abs(dt - REFERENCE_PERIOD_S) < 1e-6 or not (dt > 0.0 and math.isfinite(dt)):
+        return gain
+    if gain >= 1.0:
+        return 1.0
+    if gain <= 0.0:
+        return 0.0
+    c = gain * gain / (1.0 - gain) * (dt / REFERENCE_PERIOD_S)  # q dt / r
+    return 0.5 * (math.sqrt(c * c + 4.0 * c) - c)  # the root in (0, 1) of K^2 + c K - c
 
 
 class CommandTimeline:
