@@ -221,3 +221,23 @@ def test_between_slow_frames_the_outputs_are_the_measured_ones_moved_on():
     # at the observer's pose they would be ~20 px apart (alpha tan 2 deg); the increment
     # over the half second depends on the pose only a little
     assert wrong == pytest.approx(right, abs=3.0)
+
+
+@pytest.mark.parametrize('hz', [10.0, 0.75])
+def test_the_verdict_counts_frames_as_well_as_seconds(hz):
+    """Parked at the goal (exact views): at 10 Hz the first tier's 2 s are 21 frames and
+    decide; at 0.75 Hz 2 s are two frames, and the verdict waits for VERDICT_MIN_FRAMES."""
+    from twoview_servo_ros.core import switching
+    pipe, frame = _slow_pipeline('homography')
+    # a small offset so that F and H are estimable: the observer sees it as within 1 cm
+    pose = Pose2D(0.002, -0.004, 0.0)
+    n = 0
+    for k in range(400):
+        t = k / hz
+        r = pipe.step_points(*frame(pose), t, now=t + 0.1)
+        n += 1
+        if r.state['converged']:
+            break
+    assert r.state['converged']
+    assert switching.VERDICT_MIN_FRAMES == 10
+    assert n >= {10.0: 21, 0.75: 10}[hz]

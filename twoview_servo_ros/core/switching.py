@@ -48,6 +48,11 @@ VERDICT_TIERS = ((0.25, 1.0, False), (0.5, 5.0, False), (1.0, 5.0, True))
 # tolerances then timed out).
 REST_FRACTION = 0.25
 REST_S = 10.0
+# And every tier holds for at least this many frames: a hold in seconds alone is 21 frames
+# of a 10 Hz camera but two of the paper's 0.75 Hz one, whose verdict then rested on two
+# H poses (a run parked 5.3 cm off said converged). At 10 Hz, and down to 5 Hz (the harsh
+# rig: 11 frames in 2 s), the seconds are the longer condition and nothing changes.
+VERDICT_MIN_FRAMES = 10
 
 
 @dataclass(frozen=True)
@@ -252,6 +257,7 @@ class SwitchingController:
         self.converged = False
         # since when the verdict's measure has been inside each of VERDICT_TIERS
         self._inside_since: list[Optional[float]] = [None] * len(VERDICT_TIERS)
+        self._inside_frames = [0] * len(VERDICT_TIERS)  # frames inside since then
         self._rest: deque = deque()  # (tau, dt, v dt, w dt) of the last REST_S: the rest test
         self.switch_times: list[float] = []
         self._rule = RULES[self.policy.name](self.policy)  # the policy's rule, with its state
@@ -519,7 +525,8 @@ class SwitchingController:
         measure (the observed pose, or h13 and h33 for Table 1's law) and the command (v, w)
         of this step: within a quarter of the tolerances for ``converge_hold_s``, within
         half of them for 5 times that, or within the whole tolerances for 5 times that while
-        at rest (the mean command of the last ``REST_S``: ``REST_FRACTION``). A noise-free run
+        at rest (the mean command of the last ``REST_S``: ``REST_FRACTION``), each for at
+        least ``VERDICT_MIN_FRAMES`` frames (a slow camera's). A noise-free run
         stops at the first tier; no tier needs ground truth."""
         c = self.cfg
         live = self.delta == HOMOGRAPHY and m.h_valid
@@ -538,7 +545,10 @@ class SwitchingController:
             if live and (at_rest or not needs_rest) and self.hom.at_goal(tau, m, scale):
                 if self._inside_since[i] is None:
                     self._inside_since[i] = tau
-                if tau - self._inside_since[i] >= holds * c.converge_hold_s:
+                    self._inside_frames[i] = 0
+                self._inside_frames[i] += 1
+                if (tau - self._inside_since[i] >= holds * c.converge_hold_s
+                        and self._inside_frames[i] >= VERDICT_MIN_FRAMES):
                     self.converged = True
             elif not self.converged:
                 self._inside_since[i] = None
