@@ -7,7 +7,7 @@ clock: {camera_hz: 0.75, latency_s: 0.10, detect_s: 0.0, track_s: 0.0}
 base: {time_constant_s: 0.0, slip_sigma: 0.0}
 image_profile: clean
 # The servo's timing for 0.75 Hz: T2 = 120 s is 90 frames for the whole motion (80 s were
-# 60), so each frame asks for 1.5 times less of the trajectories and H's and F's noise per
-# frame weighs less in the commands; 180 s (1.5 T2) to finish. Twenty random starts from
-# seed 1: 17 home (13 with the defaults' 40 / 80 / 120 s), none lost the target.
+# 60), slower trajectories between frames 1.3 s apart; 180 s (1.5 T2) to finish. Measured,
+# 20 random starts: seed 1, 17 home (13 with the defaults' 40 / 80 / 120 s), none lost the
+# target; seed 5 (not used to choose it), 13 home (README, Limitations).
 servo: {T1: 60.0, T2: 120.0, duration_s: 180.0}
