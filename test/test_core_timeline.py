@@ -2,6 +2,8 @@
 integrating each command from its own act time, and commands between slow frames."""
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -14,7 +16,8 @@ from twoview_servo_ros.core.controllers import (ControllerConfig, Measurement,
 from twoview_servo_ros.core.frames import Pose2D, unicycle_step
 from twoview_servo_ros.core.models import homography
 from twoview_servo_ros.core.synthetic import SynthConfig, run_synthetic
-from twoview_servo_ros.core.timeline import (REFERENCE_PERIOD_S, CommandTimeline, gain_for)
+from twoview_servo_ros.core.timeline import (REFERENCE_PERIOD_S, CommandTimeline, gain_for,
+                                             noise_gain_for)
 
 ALPHA = 554.256
 
@@ -132,3 +135,109 @@ def test_between_slow_frames_the_command_follows_the_prediction():
             assert all(c is not None for c in ticks)
             # the law answers the predicted pose: the commands change between the frames
             assert len({round(c[1], 6) for c in ticks}) > 1
+
+
+@settings(max_examples=60, deadline=None)
+@given(g=st.floats(0.01, 0.99), dt=st.floats(0.01, 5.0))
+def test_a_noise_gain_keeps_the_balance_of_noise_per_frame_and_drift_per_second(g, dt):
+    """The steady-state Kalman gain of a random walk: ``K^2 / (1 - K)`` in proportion to the
+    frame period, the reference period's gain as it is (10 Hz bit for bit), and never more
+    than the decay-per-second gain of a period longer than the reference."""
+    assert noise_gain_for(g, REFERENCE_PERIOD_S) == g
+    assert noise_gain_for(g, REFERENCE_PERIOD_S + 1e-15) == g
+    k = noise_gain_for(g, dt)
+    assert 0.0 < k < 1.0
+    assert k * k / (1.0 - k) == pytest.approx(g * g / (1.0 - g) * dt / REFERENCE_PERIOD_S,
+                                              rel=1e-6)
+    if dt > REFERENCE_PERIOD_S:
+        assert g <= k <= gain_for(g, dt) + 1e-12
+
+
+def test_at_075_hz_one_bad_h_pose_moves_the_observer_by_a_third_of_its_error():
+    """The paper's camera: frames 4/3 s apart. Decay per second (``gain_for``) took 75 % of
+    a frame's H position and 99 % of its heading, so one bad H of a rendered frame (its
+    heading 3.5 deg off: the lateral position 40 cm off) swung the observer and the law."""
+    cfg = ControllerConfig(focal_online=False, pose_phi_epipoles_m=0.0, pose_phi_h13=False)
+    obs = PoseHomographyController(cfg, ALPHA)
+    truth = Pose2D(0.1, -1.0, 0.0)
+    dt = 1.0 / 0.75
+    for k in range(6):
+        obs.observe(k * dt, _measure(truth), 0.0, 0.0, timeline=CommandTimeline())
+    x0, _, p0 = obs.pose_estimate
+    bad = Pose2D(truth.x + 0.4, truth.z, math.radians(3.5))
+    obs.observe(6 * dt, _measure(bad), 0.0, 0.0, timeline=CommandTimeline())
+    x1, _, p1 = obs.pose_estimate
+    assert abs(x1 - x0) < 0.35 * 0.4 and abs(p1 - p0) < 0.75 * math.radians(3.5)
+
+
+def _slow_pipeline(policy: str = ''):
+    """A started pipeline of the defaults (the selection ``policy`` where given) and the
+    exact views of the synthetic mixed scene: (pipe, frame(pose) -> (current, target))."""
+    from twoview_servo_ros.core.camera import PinholeCamera
+    from twoview_servo_ros.core.params import node_configs
+    from twoview_servo_ros.core.pipeline import Pipeline
+    from twoview_servo_ros.core.synthetic import make_scene
+    cam = PinholeCamera.from_fov(60.0)
+    pts = make_scene('mixed', 0)
+    configs, limits = node_configs(None)
+    if policy:
+        configs['policy'] = dataclasses.replace(configs['policy'], name=policy)
+
+    def frame(pose):
+        cur, vc = cam.project(pts, pose)
+        tgt, vt = cam.project(pts, Pose2D(0.0, 0.0, 0.0))
+        return cur[vc & vt], tgt[vc & vt]
+
+    pipe = Pipeline(configs, cam, limits)
+    pipe.start()
+    return pipe, frame
+
+
+def test_between_slow_frames_the_outputs_are_the_measured_ones_moved_on():
+    """tick() answers with the last frame's measured outputs plus what the predicted motion
+    changes in them, not the outputs at the observer's pose: a 2 deg error of the observer's
+    heading (14 px of epipole, ~1 m/s of Table 1's v near the goal) must not show."""
+    from twoview_servo_ros.core import switching
+    pipe, frame = _slow_pipeline()
+    pose = Pose2D(0.4, -3.0, 0.1)
+    for k in range(12):
+        t = k / 0.75
+        pipe.step_points(*frame(pose), t, now=t + 0.1)
+    ctrl = pipe.servo.ctrl
+    assert ctrl.delta == switching.EPIPOLAR
+    t = 11 / 0.75
+
+    def outputs(ctrl, heading_error):
+        x, z, phi = ctrl.hom.pose_estimate
+        ctrl.hom._obs = (x, z, phi + heading_error)
+        seen = []
+        compute = ctrl.epi.compute
+        ctrl.epi.compute = lambda tau, m: (seen.append((m.e_cx, m.e_tx)), compute(tau, m))[1]
+        assert ctrl.tick(t + 0.5) is not None
+        return seen[0]
+
+    right = outputs(copy.deepcopy(ctrl), 0.0)
+    wrong = outputs(copy.deepcopy(ctrl), math.radians(2.0))  # the observer's heading off
+    # at the observer's pose they would be ~20 px apart (alpha tan 2 deg); the increment
+    # over the half second depends on the pose only a little
+    assert wrong == pytest.approx(right, abs=3.0)
+
+
+@pytest.mark.parametrize('hz', [10.0, 0.75])
+def test_the_verdict_counts_frames_as_well_as_seconds(hz):
+    """Parked at the goal (exact views): at 10 Hz the first tier's 2 s are 21 frames and
+    decide; at 0.75 Hz 2 s are two frames, and the verdict waits for VERDICT_MIN_FRAMES."""
+    from twoview_servo_ros.core import switching
+    pipe, frame = _slow_pipeline('homography')
+    # a small offset so that F and H are estimable: the observer sees it as within 1 cm
+    pose = Pose2D(0.002, -0.004, 0.0)
+    n = 0
+    for k in range(400):
+        t = k / hz
+        r = pipe.step_points(*frame(pose), t, now=t + 0.1)
+        n += 1
+        if r.state['converged']:
+            break
+    assert r.state['converged']
+    assert switching.VERDICT_MIN_FRAMES == 10
+    assert n >= {10.0: 21, 0.75: 10}[hz]
