@@ -10,37 +10,13 @@ on the wall clock unless ``lockstep:=true``, and the servo nodes on its /clock
 
 What runs, with which params files, overrides and remaps, comes from the package's process
 graph (``twoview_servo_ros.graph.launch_specs('sim', ...)``), the table ``twoview-servo sim``
-starts its own processes from; this file only turns those specs into launch actions.
+starts its own processes from; this file only names the graph
+(``twoview_servo_ros.launching`` makes the actions).
 """
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
-from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
-
-from twoview_servo_ros import graph
+from twoview_servo_ros.launching import description
 
 GRAPH = 'sim'
 
 
-def _actions(context):
-    values = {a.name: LaunchConfiguration(a.name).perform(context)
-              for a in graph.LAUNCH_ARGUMENTS[GRAPH]}
-    one_host = graph.parse_bool('one_host_dds', values['one_host_dds'])
-    actions = [SetEnvironmentVariable(k, v)
-               for k, v in graph.dds_environment(context.environment, one_host).items()]
-    for spec in graph.launch_specs(GRAPH, values):
-        actions.append(Node(
-            package='twoview_servo_ros', executable=spec.executable, name=spec.name,
-            namespace='',  # a full name: the overrides below are node-qualified, as the CLI's
-            output='screen', arguments=list(spec.arguments),
-            parameters=list(spec.params_files) + ([spec.overrides] if spec.overrides else []),
-            remappings=list(spec.remaps), ros_arguments=['--log-level', values['log_level']]))
-    return actions
-
-
 def generate_launch_description():
-    return LaunchDescription(
-        [DeclareLaunchArgument(a.name, default_value=a.default, description=a.description,
-                               choices=list(a.choices) or None)
-         for a in graph.LAUNCH_ARGUMENTS[GRAPH]]
-        + [OpaqueFunction(function=_actions)])
+    return description(GRAPH)

@@ -228,14 +228,18 @@ def test_the_launch_files_take_everything_from_the_graph():
         consts = {n.targets[0].id: n.value.value for n in tree.body
                   if isinstance(n, ast.Assign) and isinstance(n.value, ast.Constant)}
         assert consts['GRAPH'] == g == path.name.split('.')[0]
-        attrs = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)
-                 and isinstance(n.value, ast.Name) and n.value.id == 'graph'}
-        assert {'LAUNCH_ARGUMENTS', 'launch_specs', 'dds_environment'} <= attrs, g
+        calls = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call)
+                 and isinstance(n.func, ast.Name)}
+        assert 'description' in calls, g  # twoview_servo_ros.launching makes the actions
         # no node, executable or topic named in the file itself
         strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
                    and isinstance(n.value, str)}
         assert not strings & (set(graph.NODES) | set(graph.HELPERS)
                               | set(graph.TOPIC_USERS)), g
+    tree = ast.parse((ROOT / 'twoview_servo_ros' / 'launching.py').read_text())
+    attrs = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)
+             and isinstance(n.value, ast.Name) and n.value.id == 'graph'}
+    assert {'LAUNCH_ARGUMENTS', 'launch_specs', 'dds_environment'} <= attrs
 
 
 def _fake_launch(monkeypatch):
