@@ -233,12 +233,14 @@ def test_a_controller_told_the_camera_is_on_the_axle_does_worse():
     """The camera 0.3 m ahead of the axle, from (1, -3, 0), sigma = 1 px, seed 0: told the
     offset, the base ends 4.4 cm / 0.14 deg off, converged; told (0, 0), the law answers the
     camera's sideways motion with the wrong v and the posture law steers a point that is not a
-    unicycle: measured 13 cm / 58 deg off, the target lost, not converged."""
+    unicycle, and the observer's pose is not the base's, so the verdict never comes. Measured:
+    before the re-approach 13 cm / 58 deg off, the target lost; with it the robot backs off and
+    ends 1.5 cm / 0.02 deg off, but timed out, never claiming it."""
     told = _run((1, -3, 0), camera_offset=(0.3, 0.0))
     assert told['converged'] and _within(told), told['final_error']
     blind = _run((1, -3, 0), camera_offset=(0.3, 0.0), servo_offset=(0.0, 0.0))
-    assert not (blind['converged'] and _within(blind)), blind['final_error']
-    assert blind['final_error']['position_m'] > 2 * told['final_error']['position_m']
+    assert not blind['converged'], blind['final_error']
+
 
 
 def test_zero_offset_is_the_default_bit_for_bit():
