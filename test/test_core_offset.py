@@ -11,6 +11,8 @@ import math
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings, strategies as st
+# at the top: imported inside a hypothesis test, its @given tests would nest in this one's
+from test_core_control import assert_alignment_reproduces
 
 from twoview_servo_ros.core.controllers import (ControllerConfig, EpipolarController,
                                                 HomographyController, Measurement,
@@ -117,7 +119,6 @@ def test_the_offset_laws_invert_l_eff():
        v=st.floats(-0.5, 0.5), w=st.floats(-0.3, 0.3), off=offsets)
 def test_alignment_with_offset_reproduces_the_active_command(x, z, phi, v, w, off):
     """Section 5 with the offset: align() inverts what compute() applies (N^-1 included)."""
-    from test_core_control import assert_alignment_reproduces
     cfg = ControllerConfig()
     cam = _cam(Pose2D(x, z, phi), off)
     assume(cam.z < -1.0)
@@ -240,7 +241,6 @@ def test_a_controller_told_the_camera_is_on_the_axle_does_worse():
     assert told['converged'] and _within(told), told['final_error']
     blind = _run((1, -3, 0), camera_offset=(0.3, 0.0), servo_offset=(0.0, 0.0))
     assert not blind['converged'], blind['final_error']
-
 
 
 def test_zero_offset_is_the_default_bit_for_bit():
