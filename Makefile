@@ -49,11 +49,11 @@ load: $(STAMP)
 # mutants and the test that caught each; exit code 3 when one survived)
 mutate: $(STAMP)
 	mkdir -p $(OUT)
-	$(PY) -m twoview_servo_ros.tools.mutate --json $(OUT)/mutate.json
+	$(PY) -m twoview_servo_ros.devtools.mutate --json $(OUT)/mutate.json
 
 # the README's parameter table and the params file's /** block, from core/schema.py
 docs: $(STAMP)
-	$(PY) -m twoview_servo_ros.tools.schema_docs
+	$(PY) -m twoview_servo_ros.devtools.docs
 
 test: $(STAMP)
 	$(PY) -m pytest -q test

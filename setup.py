@@ -10,7 +10,8 @@ package_name = 'twoview_servo_ros'
 # one executable per node (and the helpers), from the package's process graph (stdlib
 # only at import)
 NODE_SCRIPTS = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
-                                           package_name, 'graph.py'))['entry_points']()
+                                           package_name, 'processes', 'graph.py')
+                              )['entry_points']()
 
 setup(
     name=package_name,

@@ -1,7 +1,7 @@
 # Parameters of the whole pipeline (ROS 2 params file).
 # Load with: ros2 run twoview_servo_ros <node> --ros-args --params-file config/twoview_servo.yaml
 # The non-ROS tools read the same file: twoview-servo synth --params config/twoview_servo.yaml
-# The /** block is written from core/schema.py (python -m twoview_servo_ros.tools.schema_docs):
+# The /** block is written from core/schema.py (python -m twoview_servo_ros.devtools.docs):
 # edit the dataclass default, core/ranges.py or core/schema.py, not these lines.
 /**:
   ros__parameters:

@@ -8,11 +8,11 @@ Teach the target (``ros2 service call /capture_target std_srvs/srv/Trigger`` at 
 std_srvs/srv/Trigger``. ``--show-args`` lists the arguments.
 
 What runs, with which params files, overrides and remaps, comes from the package's process
-graph (``twoview_servo_ros.graph.launch_specs('homing', ...)``), the table ``twoview-servo``
-starts its own processes from; this file only names the graph
-(``twoview_servo_ros.launching`` makes the actions).
+graph (``twoview_servo_ros.processes.graph.launch_specs('homing', ...)``), the table
+``twoview-servo`` starts its own processes from; this file only names the graph
+(``twoview_servo_ros.processes.launching`` makes the actions).
 """
-from twoview_servo_ros.launching import description
+from twoview_servo_ros.processes.launching import description
 
 GRAPH = 'homing'
 

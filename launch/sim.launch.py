@@ -9,11 +9,11 @@ on the wall clock unless ``lockstep:=true``, and the servo nodes on its /clock
 (``use_sim_time``). ``--show-args`` lists the arguments.
 
 What runs, with which params files, overrides and remaps, comes from the package's process
-graph (``twoview_servo_ros.graph.launch_specs('sim', ...)``), the table ``twoview-servo sim``
-starts its own processes from; this file only names the graph
-(``twoview_servo_ros.launching`` makes the actions).
+graph (``twoview_servo_ros.processes.graph.launch_specs('sim', ...)``), the table
+``twoview-servo sim`` starts its own processes from; this file only names the graph
+(``twoview_servo_ros.processes.launching`` makes the actions).
 """
-from twoview_servo_ros.launching import description
+from twoview_servo_ros.processes.launching import description
 
 GRAPH = 'sim'
 

@@ -149,7 +149,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 @pytest.fixture
 def child_env():
     """``child_env(domain_id)``: the environment of a node process for this tree."""
-    from twoview_servo_ros import graph
+    from twoview_servo_ros.processes import graph
 
     def make(domain_id: int) -> dict[str, str]:
         return graph.child_env(domain_id, one_host=False, localhost=True)

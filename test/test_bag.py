@@ -12,9 +12,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from ruamel.yaml import YAML
 
-from twoview_servo_ros import layouts
-from twoview_servo_ros.bag import BagError, BagReader, BagWriter, qos_profile_yaml, typestore
-from twoview_servo_ros.bag import messages as M
+from twoview_servo_ros.wire import layouts
+from twoview_servo_ros.wire.bag import BagError, BagReader, BagWriter, qos_profile_yaml, typestore
+from twoview_servo_ros.wire.bag import messages as M
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.geometry_types import TwoViewGeometry
 

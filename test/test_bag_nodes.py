@@ -26,9 +26,9 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_msgs.msg import Float64MultiArray, Header, String  # noqa: E402
 
-from twoview_servo_ros import graph  # noqa: E402
-from twoview_servo_ros.bag import BagReader, BagWriter, qos_profile_yaml, typestore  # noqa: E402
-from twoview_servo_ros.bag import messages as M  # noqa: E402
+from twoview_servo_ros.processes import graph
+from twoview_servo_ros.wire.bag import BagReader, BagWriter, qos_profile_yaml, typestore
+from twoview_servo_ros.wire.bag import messages as M
 from twoview_servo_ros.nodes import conversions as conv  # noqa: E402
 
 DOMAIN_ID = 152

@@ -12,9 +12,9 @@ import pytest
 
 
 from twoview_servo_ros import cli  # noqa: E402
-from twoview_servo_ros.tools import bench  # noqa: E402
-from twoview_servo_ros.tools.bench import accuracy, common, load  # noqa: E402
-from twoview_servo_ros.tools.bench import ros as bench_ros  # noqa: E402
+from twoview_servo_ros.experiments import bench
+from twoview_servo_ros.experiments.bench import accuracy, common, load
+from twoview_servo_ros.experiments.bench import ros as bench_ros
 
 DOMAIN_ID = 187
 LOAD_DOMAIN_ID = 160  # the short load benchmark (`bench --load`)

@@ -1,7 +1,7 @@
-"""The debug image's cost figure (tools/bench_debug_view.py): it times real drawings."""
+"""The debug image's cost figure (experiments/bench/debug_view.py): it times real drawings."""
 import json
 
-from twoview_servo_ros.tools import bench_debug_view as B
+from twoview_servo_ros.experiments.bench import debug_view as B
 
 
 def test_the_figure_times_drawings_of_the_rendered_pair(tmp_path):

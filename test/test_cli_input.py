@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from twoview_servo_ros import cli, cli_types
+from twoview_servo_ros import cli
+from twoview_servo_ros.cli import types as cli_types
 from twoview_servo_ros.core import synthetic
 from twoview_servo_ros.core.outcome import EXIT_CODES_HELP
 
@@ -113,7 +114,7 @@ def test_the_scene_names_are_those_of_the_rendered_worlds():
     assert cli_types.RENDERED_SCENES == scenes.SCENES
     assert set(synthetic.SCENES) < set(scenes.SCENES)
     assert set(cli_types.IMAGE_PROFILES) == set(image_profiles.PROFILES)
-    from twoview_servo_ros.tools.bench.fronts import FRONT_NAMES
+    from twoview_servo_ros.experiments.bench.fronts import FRONT_NAMES
     assert cli_types.FRONTS == FRONT_NAMES
 
 

@@ -26,13 +26,14 @@ from std_msgs.msg import Header
 
 from test_nodes_inprocess import plane_pair, spin_until
 from test_replay import N_FRAMES, read_topic, run  # noqa: F401 - run is a fixture
-from twoview_servo_ros import cli, compressed_image
-from twoview_servo_ros.bag import BagReader, BagWriter
-from twoview_servo_ros.bag import messages as M
+from twoview_servo_ros import cli
+from twoview_servo_ros.wire import compressed as compressed_image
+from twoview_servo_ros.wire.bag import BagReader, BagWriter
+from twoview_servo_ros.wire.bag import messages as M
 from twoview_servo_ros.nodes import conversions as conv
 from twoview_servo_ros.nodes.common import latest_only_qos, transient_local_qos
 from twoview_servo_ros.nodes.matcher_node import MatcherNode
-from twoview_servo_ros.tools import replay as R
+from twoview_servo_ros.experiments import replay as R
 
 DOMAIN_ID = 227
 # JPEG quality 95 against the raw twin: JPEG moves features by fractions of a pixel, so the

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from twoview_servo_ros import cli
-from twoview_servo_ros import graph
+from twoview_servo_ros.processes import graph
 from twoview_servo_ros.core import params
 from twoview_servo_ros.core import schema as core_schema
 from twoview_servo_ros.core.ranges import RANGES, range_errors
@@ -165,7 +165,7 @@ def test_the_schema_agrees_with_what_the_nodes_declare(ros_context):
 
 def test_sim_gives_the_nodes_the_defaults_then_the_overlay(tmp_path):
     import argparse
-    from twoview_servo_ros.tools import sim_run
+    from twoview_servo_ros.experiments import sim_run
     overlay = write(tmp_path, '/**:\n  ros__parameters:\n    controller:\n      k_c: 0.3\n')
     args = argparse.Namespace(start=[1.0, -3.0, 0.0], lockstep_timeout=5.0, scene='mixed',
                               seed=0, controller='switching')

@@ -12,7 +12,7 @@ from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField  # noqa: E402
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension  # noqa: E402
 
-from twoview_servo_ros import layouts  # noqa: E402
+from twoview_servo_ros.wire import layouts
 from twoview_servo_ros.core.camera import PinholeCamera  # noqa: E402
 from twoview_servo_ros.core.geometry_types import TwoViewGeometry  # noqa: E402
 from twoview_servo_ros.nodes import conversions as C  # noqa: E402

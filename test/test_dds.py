@@ -1,7 +1,7 @@
 """The one-host Fast DDS profile that `twoview-servo sim` and `bench` give their processes."""
 import xml.etree.ElementTree as ET
 
-from twoview_servo_ros.dds import ONE_HOST_PROFILE, apply_one_host_profile
+from twoview_servo_ros.processes.dds import ONE_HOST_PROFILE, apply_one_host_profile
 from twoview_servo_ros.core.params import config_path
 
 NS = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}

@@ -11,8 +11,9 @@ import sys
 
 import pytest
 
-from twoview_servo_ros import cli, engines
-from twoview_servo_ros.tools import sweep_sim
+from twoview_servo_ros import cli
+from twoview_servo_ros.processes import engines
+from twoview_servo_ros.experiments import sweep as sweep_sim
 
 # a short servo time keeps each synthetic run about a second of CPU; the sweep's starts,
 # seeds and configuration are the CLI's own

@@ -14,9 +14,9 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from twoview_servo_ros import graph  # noqa: E402
-from twoview_servo_ros.layouts import parse_trigger_message  # noqa: E402
-from twoview_servo_ros.tools.sim_run import trigger_reply  # noqa: E402
+from twoview_servo_ros.processes import graph
+from twoview_servo_ros.wire.layouts import parse_trigger_message
+from twoview_servo_ros.experiments.sim_run import trigger_reply
 
 DOMAIN_ID = 102
 SIGINT_DOMAIN_ID = 161  # the driving-controller SIGINT test, its own graph

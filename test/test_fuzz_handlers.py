@@ -20,7 +20,7 @@ from rclpy.context import Context  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
-from twoview_servo_ros import layouts  # noqa: E402
+from twoview_servo_ros.wire import layouts  # noqa: E402
 from twoview_servo_ros.nodes.controller_node import ControllerNode  # noqa: E402
 from twoview_servo_ros.nodes.estimator_node import EstimatorNode  # noqa: E402
 from twoview_servo_ros.nodes.matcher_node import MatcherNode  # noqa: E402

@@ -10,7 +10,7 @@ import termios
 
 import pytest
 
-from twoview_servo_ros import report
+from twoview_servo_ros.cli import report
 from twoview_servo_ros.core.giveup import GiveUp
 from twoview_servo_ros.core.outcome import END_REASONS
 

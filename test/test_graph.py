@@ -1,4 +1,4 @@
-"""The process graph (twoview_servo_ros/graph.py): one table of the node processes."""
+"""The process graph (twoview_servo_ros/processes/graph.py): one table of the node processes."""
 import ast
 import importlib.util
 import re
@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from twoview_servo_ros import graph
+from twoview_servo_ros.processes import graph
 from twoview_servo_ros.core import params
 
 ROOT = Path(__file__).resolve().parents[1]

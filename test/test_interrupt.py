@@ -64,7 +64,7 @@ def wait_for(pred, timeout_s: float, what: str, proc=None) -> None:
 
 def start_sim(tmp_path: Path, *extra: str, domain_id: int = SIGINT_DOMAIN_ID):
     err = open(tmp_path / 'stderr.txt', 'w')
-    proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.tools.sim_run',
+    proc = subprocess.Popen([sys.executable, '-m', 'twoview_servo_ros.experiments.sim_run',
                              '--json', str(tmp_path / 'run.json'), '--log-dir',
                              str(tmp_path / 'logs'), *extra], env=env_for(domain_id),
                             stdout=subprocess.DEVNULL, stderr=err)

@@ -177,7 +177,7 @@ def test_the_world_steps_whole_substeps_split_at_the_act_times():
     it), and one acting at the frame's own time waits for that frame."""
     from collections import deque
 
-    from twoview_servo_ros.tools.sweep_sim import _drive, _Substeps
+    from twoview_servo_ros.experiments.sweep import _drive, _Substeps
     steps = _Substeps(_World())
     steps.to(0.3)
     assert steps.world.calls == [('step', 72 / 240)] and steps.done == 72

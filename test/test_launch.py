@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from twoview_servo_ros import cli_types, graph
+from twoview_servo_ros.cli import types as cli_types
+from twoview_servo_ros.processes import graph
 from twoview_servo_ros.core.params import default_params_path
 from twoview_servo_ros.sim.rigs import RIG_NAMES, load_rig
 
@@ -203,7 +204,7 @@ def test_spec_command_lines():
 def test_twoview_servo_sim_starts_the_sim_graph(tmp_path):
     import argparse
 
-    from twoview_servo_ros.tools import sim_run
+    from twoview_servo_ros.experiments import sim_run
     args = argparse.Namespace(start=[1.0, -3.0, 0.0], lockstep_timeout=5.0, scene='mixed',
                               seed=0, controller='switching')
     cmds = sim_run.node_commands(args, str(default_params_path()))
@@ -230,13 +231,13 @@ def test_the_launch_files_take_everything_from_the_graph():
         assert consts['GRAPH'] == g == path.name.split('.')[0]
         calls = {n.func.id for n in ast.walk(tree) if isinstance(n, ast.Call)
                  and isinstance(n.func, ast.Name)}
-        assert 'description' in calls, g  # twoview_servo_ros.launching makes the actions
+        assert 'description' in calls, g  # twoview_servo_ros.processes.launching makes the actions
         # no node, executable or topic named in the file itself
         strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)
                    and isinstance(n.value, str)}
         assert not strings & (set(graph.NODES) | set(graph.HELPERS)
                               | set(graph.TOPIC_USERS)), g
-    tree = ast.parse((ROOT / 'twoview_servo_ros' / 'launching.py').read_text())
+    tree = ast.parse((ROOT / 'twoview_servo_ros' / 'processes/launching.py').read_text())
     attrs = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)
              and isinstance(n.value, ast.Name) and n.value.id == 'graph'}
     assert {'LAUNCH_ARGUMENTS', 'launch_specs', 'dds_environment'} <= attrs
@@ -308,12 +309,12 @@ def test_setup_installs_the_launch_files():
     assert "('share/' + package_name + '/launch', glob('launch/*.launch.py'))" in src
     assert sorted(p.name for p in (ROOT / 'launch').glob('*.launch.py')) == \
         sorted(p.name for p in LAUNCH_FILES.values())
-    assert 'sim_teach = twoview_servo_ros.tools.sim_teach:main' in graph.entry_points()
+    assert 'sim_teach = twoview_servo_ros.processes.sim_teach:main' in graph.entry_points()
 
 
 def test_sim_teach_says_which_step_timed_out(child_env):
     """With no simulator to answer, the helper gives up after --timeout and exits 1."""
-    r = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.tools.sim_teach',
+    r = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.processes.sim_teach',
                         '--timeout', '1', '--ros-args', '-r', '__node:=sim_teach'],
                        env=child_env(SIM_TEACH_DOMAIN_ID), capture_output=True, text=True,
                        timeout=60)

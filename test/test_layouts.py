@@ -1,4 +1,4 @@
-"""Round trips and rejections of the versioned layouts in ``twoview_servo_ros.layouts``."""
+"""Round trips and rejections of the versioned layouts in ``twoview_servo_ros.wire.layouts``."""
 from __future__ import annotations
 
 import dataclasses
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twoview_servo_ros import layouts as L
+from twoview_servo_ros.wire import layouts as L
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.geometry_types import TwoViewGeometry
 from twoview_servo_ros.core.outcome import END_REASONS

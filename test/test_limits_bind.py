@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from twoview_servo_ros import cli
-from twoview_servo_ros.bag import BagWriter
-from twoview_servo_ros.bag import messages as M
+from twoview_servo_ros.wire.bag import BagWriter
+from twoview_servo_ros.wire.bag import messages as M
 from twoview_servo_ros.core import pipeline as P
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.frames import Pose2D
@@ -60,7 +60,7 @@ def test_synth_and_the_synthetic_sweep(params, built, tmp_path):
 
 
 def test_the_rendered_sweep_run(params, built):
-    from twoview_servo_ros.tools.sweep_sim import RenderedRun, run_rendered
+    from twoview_servo_ros.experiments.sweep import RenderedRun, run_rendered
     run_rendered(RenderedRun(Pose2D(0.0, -3.0, 0.0), params=str(params), duration_s=0.2))
     assert built == [LIMITS]
 
@@ -85,8 +85,8 @@ def test_replay(params, built, tmp_path, capsys):
 
 
 def test_bench_compares_its_pipelines_under_the_files_limits(params):
-    from twoview_servo_ros.tools.bench.common import Codec
-    from twoview_servo_ros.tools.bench.fronts import ours_front, strong_front, tutorial_front
+    from twoview_servo_ros.experiments.bench.common import Codec
+    from twoview_servo_ros.experiments.bench.fronts import ours_front, strong_front, tutorial_front
     configs, limits = node_configs(params)
     camera = PinholeCamera.from_fov(60.0, 160, 120)
     target = np.random.default_rng(1).integers(0, 255, (120, 160, 3), np.uint8)

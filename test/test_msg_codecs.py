@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from twoview_servo_ros import layouts, msg_codecs
-from twoview_servo_ros.bag import messages as M
-from twoview_servo_ros.bag import typestore
+from twoview_servo_ros.wire import layouts, codecs as msg_codecs
+from twoview_servo_ros.wire.bag import messages as M
+from twoview_servo_ros.wire.bag import typestore
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.controllers import EPIPOLAR, HOMOGRAPHY, NO_MODEL
 from twoview_servo_ros.core.frames import Pose2D

@@ -1,10 +1,10 @@
-"""The mutation check (tools/mutate.py) still seeds its bugs: each mutant's target line is in
+"""The mutation check (devtools/mutate.py) still seeds its bugs: each mutant's target line is in
 the core exactly once, and applying it changes only the copy."""
 from pathlib import Path
 
 import pytest
 
-from twoview_servo_ros.tools import mutate
+from twoview_servo_ros.devtools import mutate
 
 PKG = Path(mutate.__file__).resolve().parents[1]
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import rclpy  # noqa: E402 - an install requirement of the test extra, never skipped
 from rclpy.context import Context  # noqa: E402
 
-from twoview_servo_ros import graph  # noqa: E402
+from twoview_servo_ros.processes import graph
 
 DOMAIN_ID = 103
 ROOT = Path(__file__).resolve().parents[1]

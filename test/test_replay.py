@@ -21,9 +21,10 @@ import numpy as np
 import pytest
 import yaml
 
-from twoview_servo_ros import cli, layouts
-from twoview_servo_ros.bag import BagReader, BagWriter, qos_profile_yaml, typestore
-from twoview_servo_ros.bag import messages as M
+from twoview_servo_ros import cli
+from twoview_servo_ros.wire import layouts
+from twoview_servo_ros.wire.bag import BagReader, BagWriter, qos_profile_yaml, typestore
+from twoview_servo_ros.wire.bag import messages as M
 from twoview_servo_ros.core.camera import PinholeCamera
 from twoview_servo_ros.core.estimation import TwoViewEstimator
 from twoview_servo_ros.core.features import FeatureMatcher
@@ -31,7 +32,7 @@ from twoview_servo_ros.core.frames import paper_to_ros
 from twoview_servo_ros.core.p3dx import VelocityLimits
 from twoview_servo_ros.core.params import configs_from_flat, load_params_file
 from twoview_servo_ros.core.servo import ServoLoop
-from twoview_servo_ros.tools import replay as R
+from twoview_servo_ros.experiments import replay as R
 
 ROOT = Path(__file__).resolve().parents[1]
 CAM = PinholeCamera.from_fov(60.0, 640, 480)

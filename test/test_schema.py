@@ -4,7 +4,7 @@ import yaml
 
 from twoview_servo_ros.core import params, schema
 from twoview_servo_ros.core.ranges import RANGES
-from twoview_servo_ros.tools import schema_docs
+from twoview_servo_ros.devtools import docs as schema_docs
 
 
 def test_every_field_of_every_section_is_documented_and_nothing_else():
@@ -31,7 +31,7 @@ def test_the_choices_are_what_the_dataclass_accepts(name):
 
 def test_the_committed_readme_and_params_file_are_the_schema_s():
     # fails when a default, a range or a description changed without
-    # `python -m twoview_servo_ros.tools.schema_docs`
+    # `python -m twoview_servo_ros.devtools.docs`
     assert schema_docs.main(['--check']) == 0
 
 

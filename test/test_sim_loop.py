@@ -24,7 +24,7 @@ def run_sim(tmp_path: Path, name: str, domain_id: int, *extra: str, timeout_s: f
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
-    proc = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.tools.sim_run',
+    proc = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.experiments.sim_run',
                            '--json', str(out), '--quiet', '--log-dir', str(tmp_path / name),
                            *extra], env=env, capture_output=True, text=True,
                           timeout=timeout_s)

@@ -83,7 +83,7 @@ def test_urdf_dimensions_match_core_p3dx():
 
 
 def test_sim_never_imports_rclpy():
-    for path in sorted((PKG / 'sim').glob('*.py')) + [PKG / 'tools' / 'sim_feature_probe.py']:
+    for path in sorted((PKG / 'sim').glob('*.py')) + [PKG / 'experiments' / 'feature_probe.py']:
         assert not re.search(r'^\s*(import|from)\s+rclpy', path.read_text(), re.M), path
 
 

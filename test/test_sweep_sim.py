@@ -1,11 +1,11 @@
-"""The rendered sweep (tools/sweep_sim.py): its starts, its report and its runs' endings."""
+"""The rendered sweep (experiments/sweep.py): its starts, its report and its runs' endings."""
 import math
 
 import numpy as np
 import pytest
 
 from twoview_servo_ros.core.frames import Pose2D
-from twoview_servo_ros.tools import sweep_sim as S
+from twoview_servo_ros.experiments import sweep as S
 
 
 def test_starts_keep_the_scene_in_view():
@@ -139,7 +139,7 @@ def test_the_front_end_reaches_the_runs_and_their_pipelines(monkeypatch, tmp_pat
     import json
 
     from twoview_servo_ros import cli
-    from twoview_servo_ros.tools.bench.fronts import OpenCVEstimator, StrongMatcher
+    from twoview_servo_ros.experiments.bench.fronts import OpenCVEstimator, StrongMatcher
     got = []
     monkeypatch.setattr(S, 'run_sweep', lambda jobs, workers, on_done=None: got.extend(jobs))
     out = tmp_path / 'sweep.json'

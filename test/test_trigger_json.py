@@ -8,8 +8,8 @@ from typing import Any
 
 import pytest
 
-from twoview_servo_ros.layouts import parse_trigger_message, trigger_message
-from twoview_servo_ros.tools import sim_run
+from twoview_servo_ros.wire.layouts import parse_trigger_message, trigger_message
+from twoview_servo_ros.experiments import sim_run
 
 T_TARGET = 10.123456789012345  # more digits than the old '%.9f' prose carried
 T_IMAGE = 10.223456789012345

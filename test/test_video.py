@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from twoview_servo_ros import cli
-from twoview_servo_ros.bag import BagWriter, qos_profile_yaml
-from twoview_servo_ros.bag import messages as M
+from twoview_servo_ros.wire.bag import BagWriter, qos_profile_yaml
+from twoview_servo_ros.wire.bag import messages as M
 
 
 def debug_bag(path: Path, n: int = 6) -> None:

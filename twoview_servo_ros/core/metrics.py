@@ -21,6 +21,21 @@ class RunResult:
         return np.array([r.get(key, math.nan) for r in self.rows], float)
 
 
+def switch_times(rows: Sequence[dict]) -> list[float]:
+    """The times at which a run's rows change law (``delta`` from 0 to 1 or back; rows with
+    no law, such as a stop, neither start nor end one): a run's switches as the nodes log
+    them, for the summaries of the rendered loop and of the closed loop through the nodes."""
+    out = []
+    prev = None
+    for r in rows:
+        d = r['delta']
+        if d in (0, 1):
+            if prev is not None and d != prev:
+                out.append(float(r['t']))
+            prev = d
+    return out
+
+
 def velocity_jumps(rows: Sequence[dict], switch_times: Sequence[float]) -> tuple[float, float]:
     """Largest |dv|, |dw| between the step before and the step of each switch."""
     t = np.array([r['t'] for r in rows])

@@ -9,7 +9,7 @@ the choices of a string field are the constants its dataclass checks. This modul
 - :func:`params_table` is the README's parameter table;
 - :func:`wildcard_yaml` is the ``/**`` block of ``config/twoview_servo.yaml``.
 
-``python -m twoview_servo_ros.tools.schema_docs`` writes the README table and the YAML block
+``python -m twoview_servo_ros.devtools.docs`` writes the README table and the YAML block
 from here, and ``test/test_schema.py`` checks that the committed files, the dataclasses, the
 ranges and the nodes' descriptors agree with this table.
 """
@@ -252,7 +252,7 @@ YAML_HEADER = """\
 # Parameters of the whole pipeline (ROS 2 params file).
 # Load with: ros2 run twoview_servo_ros <node> --ros-args --params-file config/twoview_servo.yaml
 # The non-ROS tools read the same file: twoview-servo synth --params config/twoview_servo.yaml
-# The /** block is written from core/schema.py (python -m twoview_servo_ros.tools.schema_docs):
+# The /** block is written from core/schema.py (python -m twoview_servo_ros.devtools.docs):
 # edit the dataclass default, core/ranges.py or core/schema.py, not these lines.
 """
 

@@ -37,7 +37,7 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2.metadata import parse_qos
 from rosgraph_msgs.msg import Clock
 
-from ..bag import BagError, BagReader
+from ..wire.bag import BagError, BagReader
 from . import conversions as conv
 from .bag_record_node import message_class
 from .common import declare_with_descriptor, run_node

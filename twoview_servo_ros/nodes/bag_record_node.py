@@ -35,8 +35,8 @@ from typing import Any, Optional
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..bag import BagError, BagWriter, qos_profile_yaml, typestore
-from ..bag.io import STORAGES, normalise_msgtype
+from ..wire.bag import BagError, BagWriter, qos_profile_yaml, typestore
+from ..wire.bag.io import STORAGES, normalise_msgtype
 from .common import declare_with_descriptor, run_node, steady_clock
 
 DEFAULT_TOPICS = ('camera/image_raw', 'camera/camera_info', 'cmd_vel', 'servo/state',

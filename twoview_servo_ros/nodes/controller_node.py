@@ -50,7 +50,7 @@ from ..core import params
 from ..core.p3dx import VelocityLimits
 from ..core.servo import ServoLoop
 from ..core.timeline import MAX_PREDICT_S
-from ..layouts import trigger_message
+from ..wire.layouts import trigger_message
 from . import conversions as conv
 from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
                      latest_only_qos, run_node, steady_clock, transient_local_qos)

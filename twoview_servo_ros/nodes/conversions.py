@@ -1,7 +1,7 @@
-"""rclpy message <-> numpy / core types: ``msg_codecs.Codecs`` bound to the rclpy classes.
+"""rclpy message <-> numpy / core types: ``wire.codecs.Codecs`` bound to the rclpy classes.
 
 Each node converts a message once here, calls the core and converts the result back. The
-codecs are the ones ``bag.messages`` binds to the rosbags classes (``msg_codecs``); the
+codecs are the ones ``wire.bag.messages`` binds to the rosbags classes (``wire.codecs``); the
 layouts (field order, versions, validation) live in ``layouts``. No ``rclpy.init`` is needed.
 """
 from __future__ import annotations
@@ -12,13 +12,13 @@ from typing import Any
 
 import numpy as np
 
-from ..msg_codecs import BASE_FRAME, CODEC_NAMES, TARGET_FRAME, Codecs, bind
+from ..wire.codecs import BASE_FRAME, CODEC_NAMES, TARGET_FRAME, Codecs, bind
 
 __all__ = ['BASE_FRAME', 'CODECS', 'TARGET_FRAME', 'RclpyTypes', *CODEC_NAMES]
 
 
 class RclpyTypes:
-    """``msg_codecs.MessageTypes`` of the rclpy (rosidl-generated) message classes."""
+    """``wire.codecs.MessageTypes`` of the rclpy (rosidl-generated) message classes."""
 
     def __init__(self) -> None:
         self._classes: dict[str, Any] = {}

@@ -35,7 +35,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import Float64MultiArray
 
-from .. import layouts
+from ..wire import layouts
 from ..core import params
 from ..core.camera import PinholeCamera
 from ..core.debug_view import draw_debug_image

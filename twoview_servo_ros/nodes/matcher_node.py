@@ -31,10 +31,10 @@ from sensor_msgs.msg import CompressedImage, Image, PointCloud2
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from .. import layouts
+from ..wire import layouts
 from ..core import params
 from ..core.features import FeatureMatcher
-from ..layouts import trigger_message
+from ..wire.layouts import trigger_message
 from . import conversions as conv
 from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
                      latest_only_qos, run_node, transient_local_qos)

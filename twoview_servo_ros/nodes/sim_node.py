@@ -48,7 +48,7 @@ from std_srvs.srv import Trigger
 
 from ..core.frames import Pose2D
 from ..core.lens import Lens
-from ..layouts import trigger_message
+from ..wire.layouts import trigger_message
 from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 from ..sim.world import CameraSpec, P3DXWorld
 from . import conversions as conv

@@ -20,7 +20,7 @@ its own region of a texture that is unique in the scene: a repeated texture woul
 matches. :func:`build_scene` is pure numpy (and cached: the textures take 1.5-3 s);
 :func:`load_scene` creates the bodies in a pybullet client.
 
-The layout and texture constants below were tuned with ``tools/sim_feature_probe.py``: texture
+The layout and texture constants below were tuned with ``experiments/feature_probe.py``: texture
 shapes from 0.25 to 2 m on the wall (0.08 to 0.6 m on objects), each octave covering 30 % of
 the surface with 0.75 times the contrast of the one above. Finer or denser textures alias into
 noise from the far starts (TinyRenderer has no mipmaps); coarser ones starve the near views.

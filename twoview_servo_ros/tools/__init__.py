@@ -1,1 +1,0 @@
-"""Tools: experiments, plots, benchmarks and probes built on the core and the simulator."""
