@@ -58,8 +58,8 @@ docs: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q test
 
-# the core and unit tests only (no DDS, no simulator, no closed loops; markers in
-# test/conftest.py)
+# the core and unit tests only: those marked none of ros, sim, slow (the markers are on the
+# tests; test/conftest.py gives the others `fast`)
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m fast test
 

@@ -413,12 +413,14 @@ def corrupt_settings(n: int) -> settings:
                                            HealthCheck.too_slow])
 
 
+@pytest.mark.slow
 @corrupt_settings(200)
 @given(case=corruptions())
 def test_random_corruption_mcap(good_bags: dict[str, Path], case: tuple) -> None:
     check_corruption(good_bags['mcap'], case)
 
 
+@pytest.mark.slow
 @corrupt_settings(80)
 @given(case=corruptions())
 def test_random_corruption_sqlite3(good_bags: dict[str, Path], case: tuple) -> None:

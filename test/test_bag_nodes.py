@@ -31,6 +31,8 @@ from twoview_servo_ros.wire.bag import BagReader, BagWriter, qos_profile_yaml, t
 from twoview_servo_ros.wire.bag import messages as M
 from twoview_servo_ros.nodes import conversions as conv  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 152
 ROOT = Path(__file__).resolve().parents[1]
 RNG = np.random.default_rng(5)

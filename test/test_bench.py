@@ -16,6 +16,8 @@ from twoview_servo_ros.experiments import bench
 from twoview_servo_ros.experiments.bench import accuracy, common, load
 from twoview_servo_ros.experiments.bench import ros as bench_ros
 
+pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
+
 DOMAIN_ID = 187
 LOAD_DOMAIN_ID = 160  # the short load benchmark (`bench --load`)
 STAGES = ('image_conversion', 'detect_describe', 'track', 'match', 'F', 'H', 'controller',

@@ -1,7 +1,11 @@
 """The debug image's cost figure (experiments/bench/debug_view.py): it times real drawings."""
 import json
 
+import pytest
+
 from twoview_servo_ros.experiments.bench import debug_view as B
+
+pytestmark = pytest.mark.sim
 
 
 def test_the_figure_times_drawings_of_the_rendered_pair(tmp_path):

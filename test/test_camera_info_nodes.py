@@ -29,6 +29,8 @@ from twoview_servo_ros.nodes.common import latest_only_qos
 from twoview_servo_ros.nodes.controller_node import ControllerNode
 from twoview_servo_ros.nodes.estimator_node import EstimatorNode
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 228
 CAM = PinholeCamera.from_fov(60.0, 640, 480)
 

@@ -10,8 +10,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import rclpy
 from rclpy.context import Context
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = ('p3dx_sim', 'feature_matcher', 'model_estimator', 'switching_controller',

@@ -72,6 +72,7 @@ def ctx(ros_context):
     return ros_context(DOMAIN_ID)
 
 
+@pytest.mark.ros
 def test_matcher_compressed_transport(ctx, tmp_path):
     tgt, cur = plane_pair()
     path = tmp_path / 'target.png'
@@ -141,6 +142,8 @@ def compressed_twin(src: Path, dst: Path, kind: str, quality: int = 95) -> None:
                 first = False
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 @pytest.mark.parametrize('kind', ['png', 'jpeg'])
 def test_compressed_bag_replays_like_its_raw_twin(run, tmp_path, capsys, kind):  # noqa: F811
     d, params, states = run

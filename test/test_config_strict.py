@@ -111,6 +111,7 @@ def test_every_numeric_field_has_a_range_and_the_dataclasses_enforce_it():
             cls(**{name: outside})
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize('case', ['key', 'node_key', 'string_for_float', 'bool_for_float'])
 def test_a_node_refuses_to_start_and_its_log_names_the_parameter(case, tmp_path, child_env):
     text, bad, nearest = BAD[case]
@@ -133,6 +134,8 @@ def node_classes():
             'switching_controller': ControllerNode, 'p3dx_sim': SimNode}
 
 
+@pytest.mark.ros
+@pytest.mark.sim
 def test_the_schema_agrees_with_what_the_nodes_declare(ros_context):
     ctx = ros_context(SCHEMA_DOMAIN_ID)
     from rclpy.parameter import Parameter

@@ -155,6 +155,7 @@ _frame = st.tuples(st.floats(-3.0, 3.0), st.floats(-20.0, 1.0), st.floats(-60.0,
                    st.floats(-15.0, 15.0), st.booleans(), st.booleans())
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(st.lists(_frame, min_size=1, max_size=40), st.sampled_from(['pose', 'paper']))
 def test_switching_commands_respect_the_limits(frames, law):
@@ -187,6 +188,7 @@ def _run(start, **kw):
 STARTS = [(-2, -10, -20), (-8, -20, -10), (5, -15, 5), (1, -3, 0)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('start', STARTS)
 def test_switching_mixed_noise_free(start):
     s = _run(start, scene='mixed')
@@ -200,6 +202,7 @@ def _within(s, pos_m=0.05, phi_deg=1.0):
     return e['position_m'] <= pos_m and e['phi_deg'] <= phi_deg
 
 
+@pytest.mark.slow
 def test_switching_mixed_with_pixel_noise():
     """sigma = 1 px on both images (the target's noise is frozen in, as with a real target
     image), seeds 0-2 of every paper start. The rate is the claim: `twoview-servo sweep`
@@ -213,6 +216,7 @@ def test_switching_mixed_with_pixel_noise():
     assert all(_within(s, 0.10, 5.0) for s in runs.values()), errs
 
 
+@pytest.mark.slow
 def test_other_scenes_with_pixel_noise():
     """Planar scene: every seed within 5 cm / 1 deg. General scene (no dominant plane, so
     the pose from H is biased; measured 0.8-1.5 cm over seeds 0-3, 0.7-2.5 cm over 4-7):
@@ -223,6 +227,7 @@ def test_other_scenes_with_pixel_noise():
     assert all(_within(s) for s in general), [s['final_error'] for s in general]
 
 
+@pytest.mark.slow
 def test_focal_length_too_long_still_converges():
     """The true focal length 25 % longer than assumed (Fig. 10a)."""
     s = _run((-2, -10, -20), scene='mixed', focal_scale=1.25)
@@ -230,6 +235,7 @@ def test_focal_length_too_long_still_converges():
     assert s['converged'] and e['position_m'] <= 0.05 and e['phi_deg'] <= 1.0, e
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('focal, start', [(0.75, (-2, -10, -20)), (0.75, (1, -3, 0)),
                                           (1.25, (1, -3, 0)), (0.9, (-8, -20, -10))])
 def test_focal_length_25_percent_off_converges(focal, start):
@@ -292,6 +298,7 @@ def test_focal_margin_reads_h_with_a_shorter_focal_length():
         ControllerConfig(focal_margin=0.6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('focal, start', [(0.9, (-2, -10, -20)), (1.2, (-2, -10, -20))])
 def test_focal_length_10_and_20_percent_off_under_noise(focal, start):
     """At sigma = 1 px the focal estimate is a few per cent off either way. Used as it is, it
@@ -303,6 +310,7 @@ def test_focal_length_10_and_20_percent_off_under_noise(focal, start):
     assert e['position_m'] <= 0.05 and e['phi_deg'] <= 1.0, e
 
 
+@pytest.mark.slow
 def test_paper_homography_law_still_available():
     """homography_law: paper keeps Table 1's law with eq. 10-12 (noise-free it converges)."""
     s = _run((-2, -10, -20), scene='mixed',
@@ -311,6 +319,7 @@ def test_paper_homography_law_still_available():
     assert s['converged'] and e['position_m'] <= 0.01 and e['phi_deg'] <= 0.2, e
 
 
+@pytest.mark.slow
 def test_planar_scene_is_homography_throughout():
     r = run_synthetic(SynthConfig(start=P(-2, -10, -20), scene='planar'))
     assert set(r.series('delta').astype(int)) == {HOMOGRAPHY}
@@ -318,6 +327,7 @@ def test_planar_scene_is_homography_throughout():
     assert r.summary['converged'] and e['position_m'] <= 0.01 and e['phi_deg'] <= 0.2
 
 
+@pytest.mark.slow
 def test_general_scene_epipolar_then_homography():
     r = run_synthetic(SynthConfig(start=P(-2, -10, -20), scene='general'))
     d = r.series('delta').astype(int)
@@ -326,6 +336,7 @@ def test_general_scene_epipolar_then_homography():
     assert r.summary['converged'] and e['position_m'] <= 0.06 and e['phi_deg'] <= 0.3
 
 
+@pytest.mark.slow
 def test_fixed_schedule_switches_are_continuous():
     r = run_synthetic(SynthConfig(start=P(-2, -10, -20), scene='mixed',
                                   policy=schedule_policy([10.0, 20.0, 35.0, 50.0])))
@@ -338,12 +349,14 @@ def test_fixed_schedule_switches_are_continuous():
     assert s['converged']
 
 
+@pytest.mark.slow
 def test_principal_point_error_still_converges():
     s = _run((-2, -10, -20), scene='mixed', principal_offset_px=5.0)
     assert s['converged'] and s['final_error']['position_m'] <= 0.02
     assert s['final_error']['phi_deg'] <= 0.5
 
 
+@pytest.mark.slow
 def test_rho_changes_the_pace():
     """rho (the constant replacing the distance) from 0.1 m to 50 m for a 10 m start: the
     servo still converges by its own image-based verdict, to within 1 cm, but at another
@@ -361,6 +374,7 @@ def test_rho_changes_the_pace():
     assert early[0.1] < 0.25 * early[50.0], early
 
 
+@pytest.mark.slow
 def test_same_seed_same_run():
     a = _run((1, -3, 0), scene='mixed', noise_px=1.0, seed=4, duration=20.0)
     b = _run((1, -3, 0), scene='mixed', noise_px=1.0, seed=4, duration=20.0)
@@ -564,6 +578,7 @@ def test_posture_law_is_continuous_with_the_goal_beside_the_robot():
     assert all(w < 0 for w in ws), ws
 
 
+@pytest.mark.slow
 def test_posture_law_stabilises_the_unicycle_from_poses_around_the_goal():
     """Exact pose measurements, eq. 2 integrated: the law alone brings the robot home."""
     from twoview_servo_ros.core.controllers import PoseHomographyController

@@ -140,6 +140,7 @@ def test_planar_homography_is_exact_without_noise_and_has_its_structure():
     assert H is None and not mask.any()
 
 
+@pytest.mark.slow
 def test_planar_homography_is_less_noisy_than_the_general_one():
     """sigma = 1 px, 20 frames from 10 m: the 4-unknown fit against MAGSAC's 8-unknown fit."""
     from twoview_servo_ros.core.synthetic import PLANE_Z, make_scene

@@ -219,6 +219,7 @@ def _within(s, pos_m=0.05, phi_deg=1.0):
     return e['position_m'] <= pos_m and e['phi_deg'] <= phi_deg
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('start', [(-2, -10, -20), (1, -3, 0)])
 @pytest.mark.parametrize('offset', [(0.2, 0.0), (0.3, 0.03)])
 def test_closed_loop_with_the_camera_off_the_axle(start, offset):
@@ -230,6 +231,7 @@ def test_closed_loop_with_the_camera_off_the_axle(start, offset):
     assert s['converged'] and _within(s), s['final_error']
 
 
+@pytest.mark.slow
 def test_a_controller_told_the_camera_is_on_the_axle_does_worse():
     """The camera 0.3 m ahead of the axle, from (1, -3, 0), sigma = 1 px, seed 0: told the
     offset, the base ends 4.4 cm / 0.14 deg off, converged; told (0, 0), the law answers the

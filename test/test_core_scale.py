@@ -72,6 +72,7 @@ def test_every_end_reason_has_an_exit_code():
         exit_code('finished')
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('ratio,scale_online', [(0.5, False), (2.0, False), (0.5, True),
                                                 (2.0, True)])
 def test_verdict_does_not_fire_while_the_plane_distance_is_off(ratio, scale_online):
@@ -137,6 +138,7 @@ def test_a_plane_distance_configured_too_short_is_replaced_by_the_learnt_one():
             ControllerConfig(scale_band=bad)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('start', [(-2, -10, -20), (-8, -20, -10), (5, -15, 5)])
 def test_a_plane_distance_set_at_half_the_truth_still_homes_and_says_so(start):
     """The plane-distance table of the README at x0.5, sigma = 1 px: with the prior's units

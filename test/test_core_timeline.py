@@ -86,6 +86,7 @@ def test_the_observer_integrates_each_command_from_when_it_acted():
     assert err_tl < 0.02 and err > 3 * err_tl
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('lat', [0.2])
 def test_a_run_200_ms_late_homes_and_its_verdict_is_true(lat):
     """The synthetic loop with every command acting 200 ms after its frame (the servo told

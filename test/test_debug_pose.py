@@ -89,6 +89,7 @@ def test_draw_debug_image_pure():
     assert small.shape == (480, 1280, 3)
 
 
+@pytest.mark.ros
 def test_debug_image_only_while_subscribed_at_size_and_rate(ctx):
     ex, nodes, probe = pipeline(ctx, debug_hz=2.0)
     matcher, estimator, _ = nodes
@@ -131,6 +132,7 @@ def test_debug_image_only_while_subscribed_at_size_and_rate(ctx):
         close(ex, nodes + [probe.node])
 
 
+@pytest.mark.ros
 def test_pose_topic_is_the_controllers_estimate(ctx):
     ex, nodes, probe = pipeline(ctx)
     matcher, _, controller = nodes

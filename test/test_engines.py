@@ -43,6 +43,7 @@ def canonical(summaries: list) -> list:
     return [json.dumps(s, sort_keys=True) for s in summaries]
 
 
+@pytest.mark.slow
 def test_dask_gives_the_local_pool_results_per_seed():
     """Three runs on two workers: one process runs two of them, in a different pairing in the
     pool and on the cluster, so state left by one run in a worker would show up here."""
@@ -63,6 +64,7 @@ def worker_pid_and_threads(job):
     return os.getpid(), cv2.getNumThreads(), job
 
 
+@pytest.mark.sim
 def test_the_rendered_sweep_setup_runs_in_each_dask_worker():
     """``sweep_sim.run_sweep`` maps ``run_rendered`` with ``_one_thread`` as the per-process
     setup; on the cluster the setup reaches every worker process before its first job."""
@@ -74,6 +76,7 @@ def test_the_rendered_sweep_setup_runs_in_each_dask_worker():
     assert os.getpid() not in {pid for pid, _, _ in out}
 
 
+@pytest.mark.slow
 def test_an_existing_cluster_is_used_and_left_running():
     """``--scheduler``: the runs go to that cluster's workers; the cluster outlives the sweep."""
     from dask.distributed import Client, LocalCluster
@@ -132,6 +135,7 @@ def test_unknown_engine_is_refused():
     assert exc.value.code == 2
 
 
+@pytest.mark.slow
 def test_the_cli_sweep_on_dask_matches_the_local_pool(tmp_path):
     """The whole subcommand, twice: the JSON runs and report agree but for the wall time."""
     reports = {}
@@ -146,6 +150,8 @@ def test_the_cli_sweep_on_dask_matches_the_local_pool(tmp_path):
     assert canonical([reports['dask']['report']]) == canonical([reports['local']['report']])
 
 
+@pytest.mark.sim
+@pytest.mark.slow
 def test_a_rendered_run_leaves_nothing_to_the_next_in_its_process():
     """A worker runs job after job in one world (building one takes seconds): a run must not
     depend on the runs before it in that process (the world's clock runs on)."""

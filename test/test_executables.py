@@ -18,6 +18,8 @@ from twoview_servo_ros.processes import graph
 from twoview_servo_ros.wire.layouts import parse_trigger_message
 from twoview_servo_ros.experiments.sim_run import trigger_reply
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 102
 SIGINT_DOMAIN_ID = 161  # the driving-controller SIGINT test, its own graph
 ROOT = Path(__file__).resolve().parents[1]

@@ -25,6 +25,8 @@ from twoview_servo_ros.nodes.controller_node import ControllerNode  # noqa: E402
 from twoview_servo_ros.nodes.estimator_node import EstimatorNode  # noqa: E402
 from twoview_servo_ros.nodes.matcher_node import MatcherNode  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 121
 N = 1000
 FUZZ = settings(max_examples=N, deadline=None, derandomize=True,

@@ -51,6 +51,7 @@ def test_bad_input_is_rejected():
     assert set(PROFILES) == {'clean', 'realistic', 'harsh'}
 
 
+@pytest.mark.sim
 def test_rendered_frames_per_seed_and_features_survive_realistic():
     """Two worlds of one seed give the same profiled frame; the realistic target capture and
     a homing frame from 1 m back still match (the profile degrades, it does not blind)."""

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 SIGINT_DOMAIN_ID = 200
 FACING_AWAY_DOMAIN_ID = 201
@@ -72,6 +74,8 @@ def start_sim(tmp_path: Path, *extra: str, domain_id: int = SIGINT_DOMAIN_ID):
     return proc
 
 
+@pytest.mark.ros
+@pytest.mark.sim
 @pytest.mark.parametrize('signals', [(signal.SIGINT,), (signal.SIGTERM,),
                                      (signal.SIGINT, signal.SIGINT)],
                          ids=['sigint', 'sigterm', 'sigint_twice'])
@@ -109,6 +113,8 @@ def test_signal_stops_a_sim_run(tmp_path, signals):
                                     'switching_controller'}
 
 
+@pytest.mark.ros
+@pytest.mark.sim
 def test_facing_away_ends_by_itself(tmp_path):
     """Heading 180 deg: the scene is behind the camera, no model ever; the run gives up
     after --give-up-s of servo time instead of waiting forever."""

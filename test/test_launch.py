@@ -312,6 +312,7 @@ def test_setup_installs_the_launch_files():
     assert 'sim_teach = twoview_servo_ros.processes.sim_teach:main' in graph.entry_points()
 
 
+@pytest.mark.ros
 def test_sim_teach_says_which_step_timed_out(child_env):
     """With no simulator to answer, the helper gives up after --timeout and exits 1."""
     r = subprocess.run([sys.executable, '-m', 'twoview_servo_ros.processes.sim_teach',

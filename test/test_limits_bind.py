@@ -52,6 +52,7 @@ def test_the_file_sets_the_limits_and_they_differ_from_the_defaults(params):
     assert node_configs(params)[1] == LIMITS != node_configs(None)[1]
 
 
+@pytest.mark.slow
 def test_synth_and_the_synthetic_sweep(params, built, tmp_path):
     assert cli.main(['synth', '--params', str(params), '--duration', '1', '-q']) in (0, 3)
     assert cli.main(['sweep', '--params', str(params), '--n', '1', '--workers', '1', '-q',
@@ -59,6 +60,7 @@ def test_synth_and_the_synthetic_sweep(params, built, tmp_path):
     assert len(built) == 2 and set(built) == {LIMITS}
 
 
+@pytest.mark.sim
 def test_the_rendered_sweep_run(params, built):
     from twoview_servo_ros.experiments.sweep import RenderedRun, run_rendered
     run_rendered(RenderedRun(Pose2D(0.0, -3.0, 0.0), params=str(params), duration_s=0.2))
@@ -94,6 +96,7 @@ def test_bench_compares_its_pipelines_under_the_files_limits(params):
         assert make(configs, camera, limits, Codec(), target).build().servo.limits == LIMITS
 
 
+@pytest.mark.ros
 def test_the_controller_node_reads_them(params, ros_context):
     from twoview_servo_ros.nodes.controller_node import ControllerNode
     ctx = ros_context(LIMITS_DOMAIN_ID, args=['--ros-args', '--params-file', str(params)])

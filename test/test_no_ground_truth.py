@@ -9,10 +9,13 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 import rclpy  # noqa: E402 - an install requirement of the test extra, never skipped
 from rclpy.context import Context  # noqa: E402
 
 from twoview_servo_ros.processes import graph
+
+pytestmark = pytest.mark.ros
 
 DOMAIN_ID = 103
 ROOT = Path(__file__).resolve().parents[1]

@@ -27,6 +27,8 @@ from twoview_servo_ros.nodes.estimator_node import EstimatorNode  # noqa: E402
 from twoview_servo_ros.nodes.matcher_node import MatcherNode  # noqa: E402
 from twoview_servo_ros.experiments.sim_run import trigger_reply
 
+pytestmark = pytest.mark.ros
+
 DOMAIN_ID = 101
 CAM = PinholeCamera.from_fov(60.0, 640, 480)
 

@@ -23,6 +23,8 @@ from twoview_servo_ros.nodes.controller_node import ControllerNode
 from twoview_servo_ros.nodes.estimator_node import EstimatorNode
 from twoview_servo_ros.nodes.matcher_node import MatcherNode
 
+pytestmark = [pytest.mark.ros, pytest.mark.sim]
+
 DOMAIN_ID = 190
 
 

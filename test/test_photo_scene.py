@@ -13,6 +13,8 @@ from twoview_servo_ros.sim.image_profiles import apply_profile, frame_rng
 from twoview_servo_ros.sim.scenes import build_scene
 from twoview_servo_ros.sim.world import P3DXWorld
 
+pytestmark = pytest.mark.sim
+
 
 def _textures(scene):
     return [m.texture for m in scene.meshes]

@@ -34,6 +34,8 @@ from twoview_servo_ros.core.params import configs_from_flat, load_params_file
 from twoview_servo_ros.core.servo import ServoLoop
 from twoview_servo_ros.experiments import replay as R
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 CAM = PinholeCamera.from_fov(60.0, 640, 480)
 N_FRAMES = 18

@@ -15,6 +15,8 @@ import numpy as np
 
 from twoview_servo_ros.core.p3dx import VelocityLimits
 
+pytestmark = [getattr(__import__('pytest').mark, m) for m in ('ros', 'sim', 'slow')]
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -23,6 +23,8 @@ from twoview_servo_ros.sim import world as world_mod
 from twoview_servo_ros.sim.scenes import MeshSpec, write_obj
 from twoview_servo_ros.sim.world import CameraSpec, P3DXWorld
 
+pytestmark = pytest.mark.sim
+
 BARREL = dict(hfov_deg=90.0, distortion_model='plumb_bob', d=(-0.25, 0.07, 0.0, 0.0, 0.0))
 FAR_AWAY = Pose2D(0.0, -40.0, 0.0)  # the robot parks here when a test renders from a pose
 

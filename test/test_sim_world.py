@@ -21,6 +21,8 @@ from twoview_servo_ros.sim.textures import write_png  # noqa: E402
 from twoview_servo_ros.sim.world import (URDF_PATH, CameraSpec, P3DXWorld,  # noqa: E402
                                          points_ros_to_paper)
 
+pytestmark = pytest.mark.sim
+
 PKG = Path(__file__).resolve().parents[1] / 'twoview_servo_ros'
 # paper-frame starts of the paper and its real robot
 STARTS = [Pose2D(1.0, -3.0, 0.0), Pose2D(-2.0, -10.0, math.radians(-20.0)),

@@ -41,6 +41,7 @@ def test_report_precision_and_recall():
     assert rep['position_m']['max'] == 0.60 and rep['scene'] == 'mixed'
 
 
+@pytest.mark.slow
 def test_success_map_is_drawn(tmp_path):
     runs = [run(0.5, -3, 5, 0.01, 0.1, True), run(-1, -8, -5, 0.3, 4.0, False, 'no_model')]
     path = tmp_path / 'map.png'
@@ -48,6 +49,7 @@ def test_success_map_is_drawn(tmp_path):
     assert path.stat().st_size > 10_000 and path.read_bytes()[:4] == b'\x89PNG'
 
 
+@pytest.mark.sim
 def test_a_start_facing_away_ends_with_no_model():
     """Heading 180 deg: the scene is behind the camera, the servo gives up by itself (the
     controller's give_up_s) and the run names why, in seconds of servo time."""
@@ -68,6 +70,7 @@ def test_the_image_profile_reaches_the_runs():
         S.RenderedRun(start=Pose2D(0.0, -3.0, 0.0), image_profile='foggy')
 
 
+@pytest.mark.sim
 def test_run_rendered_feeds_the_pipeline_profiled_frames(monkeypatch):
     """The target and every homing frame reach the pipeline through the run's profile, its
     noise drawn per (scene seed, run index, frame): the target capture is frame 0 with the
@@ -133,6 +136,7 @@ def test_sweep_cli_passes_the_profile_and_reports_it(monkeypatch, tmp_path, caps
     assert '--world sim' in capsys.readouterr().err
 
 
+@pytest.mark.sim
 def test_the_front_end_reaches_the_runs_and_their_pipelines(monkeypatch, tmp_path, capsys):
     """``sweep --world sim --front strong`` runs bench's strong baseline before the same
     servo, from the same starts as ours; the synthetic world refuses a front end."""
@@ -207,6 +211,7 @@ def _digest(rows):
                                      sort_keys=True).encode()).hexdigest()
 
 
+@pytest.mark.sim
 def test_no_latency_at_10_hz_is_the_lockstep_loop():
     """With no latency every frame is processed at its exposure k / 10 and its command acts
     then: the rows are bit for bit those of the lockstep loop."""
@@ -219,6 +224,7 @@ def test_no_latency_at_10_hz_is_the_lockstep_loop():
     assert _digest(rows) == LOCKSTEP_DIGEST
 
 
+@pytest.mark.sim
 def test_a_rendered_run_with_latency_drops_frames_and_repeats_itself():
     """10 Hz, camera 0.1 s, detection 0.2 s, tracking 0.03 s: frames that arrive during a
     detection are dropped, every command acts at least the camera's latency after its
@@ -242,6 +248,7 @@ def test_a_rendered_run_with_latency_drops_frames_and_repeats_itself():
     assert 'final_error_at_frame' in a and a['latency_s']['detect_s'] == 0.2
 
 
+@pytest.mark.sim
 def test_a_run_with_latency_leaves_nothing_to_the_next_in_its_process():
     """Act times between the physics substeps and a 7 Hz camera (a period of 34.3 substeps)
     must not shift the grid of the next run in the same world: it steps whole substeps on
