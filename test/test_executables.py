@@ -87,6 +87,7 @@ def call(probe, service: str, timeout_s: float) -> Trigger.Response:
         probe.destroy_client(cli)
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize('module', list(NODES))
 def test_node_in_graph(procs, probe, module):
     name, service = NODES[module]
@@ -112,6 +113,7 @@ def test_node_in_graph(procs, probe, module):
         assert isinstance(reply[key], float) and math.isfinite(reply[key]), reply
 
 
+@pytest.mark.sim
 def test_sigint_exits_zero(procs):
     for p in procs.values():
         assert p.poll() is None, p.stdout.read()
