@@ -14,10 +14,26 @@ the domain, this tree first on PYTHONPATH) and ``ros_context(domain_id, args=Non
 private, initialised rclpy Context, shut down after the test). Every module-level
 ``*DOMAIN_ID*`` constant must be distinct across the test modules, so that the DDS graphs
 of different modules never meet; collection fails otherwise.
+
+The guard: a test that starts DDS without the ``ros`` marker, or the simulator without
+``sim``, fails (with the test's own outcome, whatever the code under test catches). What it
+watches: ``rclpy.Context.init`` (``rclpy.init`` and every private context), ``pybullet.connect``
+(every world, every rendered run in this process) and the processes started with
+``subprocess.Popen`` that are node processes (``python -m twoview_servo_ros.nodes.*``, the
+package's executables, the sim_teach helper, ``ros2``), the closed loop (``twoview-servo sim``,
+``python -m twoview_servo_ros.experiments.sim_run``) or a ``python -c`` program that uses
+rclpy or pybullet. What a child process starts in turn (a sweep's worker processes) is not
+seen. A marker name that is not registered (``@pytest.mark.slwo``) fails collection: the test
+would silently be ``fast``.
 """
 from __future__ import annotations
 
+import importlib.abc
+import shlex
+import subprocess
+import sys
 from pathlib import Path
+from typing import Any, Callable, Optional
 
 from twoview_servo_ros import one_blas_thread
 
@@ -41,6 +57,12 @@ MARKERS = {
 def pytest_configure(config: pytest.Config) -> None:
     for name, doc in MARKERS.items():
         config.addinivalue_line('markers', f'{name}: {doc}')
+    _install_guard()
+
+
+def _registered_markers(config: pytest.Config) -> set[str]:
+    return {line.split(':', 1)[0].split('(', 1)[0].strip()
+            for line in config.getini('markers')}
 
 
 def _check_domain_ids(items: list[pytest.Item]) -> None:
@@ -61,13 +83,174 @@ KINDS = ('ros', 'sim', 'slow')
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    known = _registered_markers(config)
+    errors = []
     for item in items:
+        unknown = sorted({m.name for m in item.iter_markers()} - known)
+        if unknown:
+            errors.append(f'{item.nodeid}: unknown marker {", ".join(unknown)} (the '
+                          f'markers: {", ".join(sorted(MARKERS))})')
         if item.get_closest_marker('fast') is not None:
-            raise pytest.UsageError(f'{item.nodeid}: fast is given to the tests marked none '
-                                    f'of {", ".join(KINDS)}; do not write it on a test')
+            errors.append(f'{item.nodeid}: fast is given to the tests marked none of '
+                          f'{", ".join(KINDS)}; do not write it on a test')
         if not any(item.get_closest_marker(m) for m in KINDS):
             item.add_marker(pytest.mark.fast)
+    if errors:
+        raise pytest.UsageError('\n'.join(errors))
     _check_domain_ids(items)
+
+
+# ----------------------------------------------------------------------------------------------
+# The guard: DDS only in tests marked ros, the simulator only in tests marked sim
+
+#: the test being set up, run or torn down (None between tests: collection, session start)
+_running: dict[str, Optional[pytest.Item]] = {'item': None}
+_VIOLATIONS = pytest.StashKey[list]()
+
+
+def _check(marker: str, what: str) -> None:
+    """Fail the running test if it lacks ``marker`` (it is about to do ``what``)."""
+    item = _running['item']
+    if item is None or item.get_closest_marker(marker) is not None:
+        return
+    msg = (f'{item.nodeid} {what} but is not marked {marker}: add @pytest.mark.{marker} '
+           f'(or to the module\'s pytestmark), so that make test-fast leaves it out')
+    item.stash.setdefault(_VIOLATIONS, []).append(msg)
+    pytest.fail(msg, pytrace=False)
+
+
+NODE_MODULE = 'twoview_servo_ros.nodes.'
+CLOSED_LOOP_MODULES = ('twoview_servo_ros.experiments.sim_run',)
+CLI_MODULES = ('twoview_servo_ros.cli', 'twoview_servo_ros.entry')
+
+
+def child_needs(args: Any) -> dict[str, str]:
+    """What a child process with the command line ``args`` starts: marker -> what."""
+    from twoview_servo_ros.processes import graph
+    if isinstance(args, (str, bytes, Path)):
+        argv = shlex.split(args if isinstance(args, str) else str(args, 'utf-8')
+                           if isinstance(args, bytes) else str(args))
+    else:
+        argv = [str(a) for a in args]
+    if not argv:
+        return {}
+    needs: dict[str, str] = {}
+    exe = Path(argv[0]).name
+    module = code = None
+    for flag, value in zip(argv, argv[1:]):
+        if flag == '-m' and module is None and code is None:
+            module = value
+        elif flag == '-c' and module is None and code is None:
+            code = value
+    helping = any(a in ('-h', '--help') for a in argv)
+    nodes = {**{name: f'{NODE_MODULE}{mod}' for name, mod in graph.NODES.items()},
+             **graph.HELPERS}
+    if exe in nodes:
+        module = nodes[exe]
+    if exe == 'ros2' or (module is not None and (module.startswith(NODE_MODULE)
+                                                 or module in graph.HELPERS.values())):
+        needs['ros'] = f'starts a node process ({" ".join(argv[:3])})'
+        if module == f'{NODE_MODULE}{graph.NODES["p3dx_sim"]}':
+            needs['sim'] = 'starts the simulator node'
+    rest = argv[argv.index(module) + 1:] if module in argv else argv[1:]
+    sim_cli = ((exe == 'twoview-servo' or module in CLI_MODULES) and rest[:1] == ['sim'])
+    if not helping and (module in CLOSED_LOOP_MODULES or sim_cli):
+        needs['ros'] = needs['sim'] = 'starts the closed loop of twoview-servo sim'
+    if code is not None:
+        if 'rclpy' in code:
+            needs['ros'] = 'starts a python -c program that uses rclpy'
+        if 'pybullet' in code:
+            needs['sim'] = 'starts a python -c program that uses pybullet'
+    return needs
+
+
+def _wrap(fn: Callable, marker: str, what: str) -> Callable:
+    def guarded(*args, **kwargs):
+        _check(marker, what)
+        return fn(*args, **kwargs)
+    guarded.__wrapped__ = fn  # type: ignore[attr-defined]
+    guarded.__name__ = getattr(fn, '__name__', 'guarded')
+    return guarded
+
+
+def _patch_rclpy(module) -> None:
+    module.Context.init = _wrap(module.Context.init, 'ros',
+                                'initialises an rclpy Context (starts DDS)')
+
+
+def _patch_pybullet(module) -> None:
+    module.connect = _wrap(module.connect, 'sim', 'connects to pybullet (the simulator)')
+
+
+#: module -> the patch applied once it is imported
+_PATCHES = {'rclpy.context': _patch_rclpy, 'pybullet': _patch_pybullet}
+
+
+class _PatchedLoader(importlib.abc.Loader):
+    def __init__(self, inner: importlib.abc.Loader, patch: Callable) -> None:
+        self.inner, self.patch = inner, patch
+
+    def create_module(self, spec):
+        return self.inner.create_module(spec)
+
+    def exec_module(self, module) -> None:
+        self.inner.exec_module(module)
+        self.patch(module)
+
+
+class _PatchOnImport(importlib.abc.MetaPathFinder):
+    """Patches the modules of :data:`_PATCHES` as they are imported (importing rclpy and
+    pybullet up front would cost every fast run a second)."""
+
+    def find_spec(self, name, path, target=None):
+        if name not in _PATCHES:
+            return None
+        for finder in sys.meta_path:
+            if finder is self or not hasattr(finder, 'find_spec'):
+                continue
+            spec = finder.find_spec(name, path, target)
+            if spec is not None:
+                if spec.loader is not None:
+                    spec.loader = _PatchedLoader(spec.loader, _PATCHES[name])
+                return spec
+        return None
+
+
+_popen_init = subprocess.Popen.__init__
+
+
+def _guarded_popen_init(self, args, *a, **kw):
+    for marker, what in child_needs(args).items():
+        _check(marker, what)
+    _popen_init(self, args, *a, **kw)
+
+
+def _install_guard() -> None:
+    for name, patch in _PATCHES.items():
+        if name in sys.modules:
+            patch(sys.modules[name])
+    if not any(isinstance(f, _PatchOnImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _PatchOnImport())
+    subprocess.Popen.__init__ = _guarded_popen_init
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem):
+    _running['item'] = item
+    try:
+        return (yield)
+    finally:
+        _running['item'] = None
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call):
+    rep = yield
+    bad = item.stash.get(_VIOLATIONS, [])
+    if bad and rep.when == 'call' and rep.passed:  # the code under test swallowed the failure
+        rep.outcome = 'failed'
+        rep.longrepr = '\n'.join(bad)
+    return rep
 
 
 @pytest.fixture
