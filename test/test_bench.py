@@ -1,7 +1,10 @@
 """``twoview-servo bench --quick``: the JSON has every figure, finite and positive.
 
 Behaviour only, no timing thresholds: the machine running the tests may be slow or loaded.
-The ROS part runs when rclpy is importable (three node processes on a private domain).
+What a speed figure stood for is checked as behaviour instead (ours detects the target's
+features once; the simulator's figures are what its renders and steps took, on a fake
+clock). The ROS part runs when rclpy is importable (three node processes on a private
+domain). Only the tests of a real bench run (:func:`whole_bench`) are ros, sim and slow.
 """
 import json
 import math
@@ -16,12 +19,15 @@ from twoview_servo_ros.experiments import bench
 from twoview_servo_ros.experiments.bench import accuracy, common, load
 from twoview_servo_ros.experiments.bench import ros as bench_ros
 
-pytestmark = [pytest.mark.ros, pytest.mark.sim, pytest.mark.slow]
-
 DOMAIN_ID = 187
 LOAD_DOMAIN_ID = 160  # the short load benchmark (`bench --load`)
 STAGES = ('image_conversion', 'detect_describe', 'track', 'match', 'F', 'H', 'controller',
           'message_encoding')
+
+
+def whole_bench(test):
+    """A test of the module's real bench runs: the node processes, the world, many seconds."""
+    return pytest.mark.ros(pytest.mark.sim(pytest.mark.slow(test)))
 
 
 def positive(x) -> bool:
@@ -61,14 +67,15 @@ def test_subcommand_is_registered():
     assert args.func is bench.run and args.quick and args.frames == 3
 
 
+@whole_bench
 def test_vision_figures(result):
     for key in ('per_frame_ms', 'baseline_per_frame_ms'):
         assert positive(result[key]['median']) and positive(result[key]['p99'])
         assert result[key]['p99'] >= result[key]['median']
-    # the tutorial recomputes SIFT on the target every frame, ours (SIFT by default) caches
-    # the target's features: 1.5x measured (loaded machine), a broken cache gives about 1x
-    assert result['speedup_vs_baseline'] > 1.2
-    assert result['per_frame_ms']['median'] < result['baseline_per_frame_ms']['median']
+    # the speedups are the ratios of the medians (whether ours is faster is a measurement,
+    # not a test: see test_only_the_tutorial_detects_the_target_every_frame)
+    assert result['speedup_vs_baseline'] == pytest.approx(
+        result['baseline_per_frame_ms']['median'] / result['per_frame_ms']['median'], rel=1e-3)
     sb = result['strong_baseline']
     assert positive(sb['per_frame_ms']['median']) and sb['per_frame_ms']['p99'] >= \
         sb['per_frame_ms']['median']
@@ -86,6 +93,7 @@ def test_vision_figures(result):
     assert sum(result['stages_ms'].values()) <= 1.5 * result['per_frame_ms']['p99'] + 1.0
 
 
+@whole_bench
 def test_accuracy_figures(result):
     for name in ('ours', 'baseline'):
         acc = result['accuracy'][name]
@@ -106,6 +114,7 @@ def test_accuracy_figures(result):
     assert ours['d_over_nz_fitted'] == pytest.approx(-12.0, rel=0.2)
 
 
+@whole_bench
 def test_common_frame_accuracy(result):
     """Ours against the strong and the tutorial baselines on the frames valid for both:
     the same keys as accuracy.ours, medians over the common frames only."""
@@ -200,12 +209,116 @@ def test_ros_rate_counts_the_frames_without_a_geometry():
     assert r['latency_ms']['median'] == pytest.approx(5.0)
 
 
+@whole_bench
 def test_sim_figures(result):
-    sim = result['sim']
-    for k in ('fps_640x480', 'fps_320x240', 'real_time_factor'):
-        assert positive(sim[k]), k
+    assert set(result['sim']) == set(SIM_FIGURES)
+    assert result['sim']['renderer'] in ('egl', 'tiny_renderer')
 
 
+SIM_FIGURES = {'fps_640x480': 50.0, 'fps_320x240': 200.0, 'real_time_factor': 0.1 / 0.03,
+               'camera_hz': 10.0, 'physics_ms_per_frame': 10.0, 'render_ms_per_frame': 20.0,
+               'renderer': 'tiny_renderer'}
+
+
+def test_sim_figures_are_what_the_renders_and_steps_took(monkeypatch):
+    """On a fake clock a 640x480 render takes 20 ms, a 320x240 one 5 ms, a 0.1 s physics step
+    10 ms: 50 and 200 fps, and 0.1 simulated s per 30 ms of wall time."""
+    from twoview_servo_ros.experiments.bench import loops
+    from twoview_servo_ros.sim import world as sim_world
+    now = [0.0]
+
+    class FakeWorld:
+        using_egl = False
+
+        def __init__(self, render_s):
+            self.render_s, self.sim_time, self.renders = render_s, 0.0, 0
+
+        def render(self, pose=None):
+            now[0] += self.render_s
+            self.renders += 1
+
+        def step(self, dt):
+            now[0] += 0.01
+            self.sim_time += dt
+
+        def reset(self, pose):
+            pass
+
+        def set_command(self, v, w):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+    small = []
+
+    def make_small(scene, seed, camera):
+        assert (camera.width, camera.height) == (320, 240)
+        small.append(FakeWorld(0.005))
+        return small[-1]
+
+    monkeypatch.setattr(loops.time, 'perf_counter', lambda: now[0])
+    monkeypatch.setattr(sim_world, 'P3DXWorld', make_small)
+    big = FakeWorld(0.02)
+    out = loops.sim_figures('mixed', 0, common.approach_poses(6), 4, big)
+    assert out == pytest.approx(SIM_FIGURES)
+    assert big.renders == 4 + 4 and small[0].renders == 4  # n frames each, then n steps
+
+
+def test_only_the_tutorial_detects_the_target_every_frame(monkeypatch):
+    """What the speedup over the tutorial stood for: ours and the strong baseline compute
+    the target's features once (when it is set), the tutorial once per frame."""
+    import cv2
+    from twoview_servo_ros.core.camera import PinholeCamera
+    from twoview_servo_ros.core.params import node_configs
+    from twoview_servo_ros.experiments.bench import fronts
+    seen: list[bytes] = []  # a digest of every image a detector ran on
+    real = {name: getattr(cv2, name) for name in ('SIFT_create', 'ORB_create')}
+
+    class Counting:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def detect(self, image, *args, **kw):
+            seen.append(image.tobytes())
+            return self.inner.detect(image, *args, **kw)
+
+        def detectAndCompute(self, image, *args, **kw):
+            seen.append(image.tobytes())
+            return self.inner.detectAndCompute(image, *args, **kw)
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+    for name, make in real.items():
+        monkeypatch.setattr(cv2, name, lambda *a, _make=make, **kw: Counting(_make(*a, **kw)))
+    rng = np.random.default_rng(0)
+    texture = np.full((240, 320), 128, np.uint8)  # small and plain: SIFT takes no time
+    for _ in range(30):
+        x, y = rng.integers(0, 300), rng.integers(0, 220)
+        texture[y:y + rng.integers(5, 20), x:x + rng.integers(5, 20)] = rng.integers(0, 256)
+    target = np.dstack([texture] * 3)
+    frames = [np.roll(target, (3 * k, 5 * k), axis=(0, 1)) for k in range(1, 3)]
+    configs, limits = node_configs()
+    camera = PinholeCamera(alpha_x=250.0, alpha_y=250.0, cx=160.0, cy=120.0, width=320,
+                           height=240)
+    codec = common.Codec()
+    counts = {}
+    for make in (fronts.ours_front, fronts.tutorial_front, fronts.strong_front):
+        front = make(configs, camera, limits, codec, target)
+        seen.clear()
+        pipe = front.build([fronts.Timer()])
+        target_digest = seen[0]  # setting the target is the first detection
+        for k, frame in enumerate(frames):
+            fronts.process_frame(pipe, codec, codec.image_msg(frame), k * 0.1, fronts.Timer())
+        counts[front.name] = seen.count(target_digest)
+    assert counts == {'ours': 1, 'strong': 1, 'baseline': 1 + len(frames)}
+
+
+@whole_bench
 def test_ros_figures(result):
     ros = result['ros']
     assert positive(ros['latency_ms']['median']) and positive(ros['latency_ms']['p99'])
@@ -277,6 +390,7 @@ def test_load_subcommand_defaults():
     assert args.load_size == '1920x1080'
 
 
+@whole_bench
 def test_load_nodes_survive_and_answer(load_result):
     r = load_result
     assert LOAD_KEYS <= set(r), LOAD_KEYS - set(r)
@@ -296,6 +410,7 @@ def test_load_nodes_survive_and_answer(load_result):
     assert r['pass'] == all(r['checks'].values())
 
 
+@whole_bench
 def test_load_memory_is_sampled(load_result):
     r = load_result
     assert set(r['rss_mb']) == NODES
