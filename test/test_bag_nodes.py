@@ -136,10 +136,7 @@ def test_record_then_play(probe, tmp_path: Path) -> None:
     assert [M.twist_from_msg(m.message) for m in msgs if m.topic == '/cmd_vel'] == \
         [pytest.approx((0.1 * i, -0.2 * i)) for i in range(5)]
     stamps = [m.stamp_ns for m in msgs if m.topic == '/camera/image_raw']
-    # receive times keep the publishing rhythm over the run (single messages may bunch up
-    # on a loaded machine, so the span is checked, not each interval)
-    assert np.all(np.diff(stamps) > 0)
-    assert stamps[-1] - stamps[0] > 0.5 * (len(stamps) - 1) * PERIOD_S * 1e9
+    assert np.all(np.diff(stamps) > 0)  # receive times, in the order sent
 
     # -- play it back: remap cmd_vel, publish /clock, keep transient-local
     for p in pubs.values():
@@ -167,8 +164,7 @@ def test_record_then_play(probe, tmp_path: Path) -> None:
     assert [conv.state_from_msg(m)['v'] for m in got['state']] == \
         pytest.approx([0.1 * i for i in range(5)])
     assert got['latched'][0].data == 'target'
-    wall = [t for t, _ in got['img']]
-    assert wall[-1] - wall[0] > 0.6 * (stamps[-1] - stamps[0]) * 1e-9  # original timing
+    # the pacing (the bag's spacing over rate) is test_bag_play_pacing.py's, on a fake clock
     clock = [layout_ns(m) for m in got['clock']]
     assert clock and clock == sorted(clock)
     assert bag_range[0] <= clock[0] and clock[-1] <= bag_range[1]
