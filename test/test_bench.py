@@ -90,7 +90,29 @@ def test_vision_figures(result):
         assert positive(result['stages_ms'][s]), s
     assert positive(result['stages_ms']['detect_describe'] + result['stages_ms']['track'])
     assert positive(result['baseline_stages_ms']['detect_describe'])
-    assert sum(result['stages_ms'].values()) <= 1.5 * result['per_frame_ms']['p99'] + 1.0
+    # that the stages are parts of the frame time: test_the_stages_split_the_outer_stages
+
+
+def test_the_stages_split_the_outer_stages():
+    """The bench's stages are the pipeline's nested stage times made exclusive: they add up
+    to the outer stages (decode, match, estimate, control, wire), each part once."""
+    from twoview_servo_ros.experiments.bench import fronts
+    timer = fronts.Timer()
+    told = {'decode': 1.0, 'image_conversion': 0.5, 'detect_describe': 6.0, 'track': 0.0,
+            'match': 9.0, 'F': 3.0, 'H': 2.0, 'estimate': 7.0, 'control': 0.25,
+            'wire': 0.75}
+    for stage, ms in told.items():
+        timer(stage, ms / 2)  # twice each: a stage timed twice in a frame sums
+        timer(stage, ms / 2)
+    ex = timer.exclusive()
+    assert set(ex) == set(fronts.STAGES)
+    assert ex == pytest.approx({'image_conversion': 1.5, 'detect_describe': 6.0, 'track': 0.0,
+                                'match': 2.5, 'F': 3.0, 'H': 2.0, 'estimate_other': 2.0,
+                                'controller': 0.25, 'message_encoding': 0.75})
+    outer = sum(told[s] for s in ('decode', 'match', 'estimate', 'control', 'wire'))
+    assert sum(ex.values()) == pytest.approx(outer)
+    timer.reset()
+    assert sum(timer.exclusive().values()) == 0.0
 
 
 @whole_bench
