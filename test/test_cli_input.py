@@ -52,6 +52,7 @@ BAD = [
     (['replay', '.', '--target-stamp', '-1'], '--target-stamp', 'range'),
     (['replay', '.', '--tolerance', 'nan'], '--tolerance', 'finite'),
     (['plot', 'no/such/bag'], 'bag', 'does not exist'),
+    (['bench', '--loop', 'synthetc'], '--loop', 'invalid choice'),
 ]
 
 
@@ -104,7 +105,7 @@ def test_every_numeric_option_has_a_checking_type():
         for a in p._actions:
             assert a.type not in (float, int), (name, a.dest)
             if a.dest in ('scene', 'controller', 'policy', 'loop'):
-                assert a.choices, (name, a.dest)
+                assert a.choices or hasattr(a.type, 'names'), (name, a.dest)
 
 
 def test_the_scene_names_are_those_of_the_rendered_worlds():
@@ -160,3 +161,54 @@ def test_cli_defaults_blas_to_one_thread_before_numpy(preset, expected):
                          text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == [expected, 'True'], out.stdout
+
+
+# ----------------------------------------------------------------------------------------------
+# One command line: help on every flag, one spelling for one choice
+
+
+def options(parser: argparse.ArgumentParser, path=('twoview-servo',)):
+    """(command path, action) of every option and positional of the whole tree."""
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sub in a.choices.items():
+                yield from options(sub, path + (name,))
+        elif not isinstance(a, argparse._HelpAction):
+            yield path, a
+
+
+def test_every_flag_of_every_subcommand_has_help():
+    missing = [f"{' '.join(path)} {a.option_strings or a.dest}"
+               for path, a in options(cli.build_parser())
+               if not a.help or a.help == argparse.SUPPRESS or not a.help.strip()]
+    assert missing == []
+
+
+def choice_names(a: argparse.Action) -> tuple:
+    return tuple(a.choices or ()) or tuple(getattr(a.type, 'names', ()))
+
+
+def test_one_spelling_for_one_choice():
+    """The worlds are 'synthetic' and 'sim' wherever a choice names them (sweep --world,
+    bench --loop), and a choice word means one thing across the subcommands."""
+    acts = {(path[-1], a.dest): a for path, a in options(cli.build_parser())}
+    assert set(choice_names(acts['sweep', 'world'])) == {'synthetic', 'sim'}
+    assert {'synthetic', 'sim'} <= set(choice_names(acts['bench', 'loop']))
+    words = [w for a in acts.values() for w in choice_names(a)]
+    assert 'synth' not in words  # the old spelling is an alias only
+    # an option of the same name offers the same words in every subcommand that has it
+    by_dest: dict = {}
+    for (sub, dest), a in acts.items():
+        if choice_names(a) and dest not in ('scene',):  # synth's points are not rendered
+            by_dest.setdefault(dest, set()).add(tuple(sorted(choice_names(a))))
+    assert {d: v for d, v in by_dest.items() if len(v) > 1} == {}
+
+
+def test_the_old_spelling_works_and_says_it_is_old(capsys):
+    ap = cli.build_parser()
+    new = ap.parse_args(['bench', '--loop', 'synthetic'])
+    assert capsys.readouterr().err == ''
+    old = ap.parse_args(['bench', '--loop', 'synth'])
+    assert old.loop == new.loop  # the same closed loop
+    err = capsys.readouterr().err
+    assert '--loop synth is the old spelling of --loop synthetic' in err

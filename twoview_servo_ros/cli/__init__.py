@@ -312,18 +312,29 @@ def cmd_sweep_sim(args) -> int:
 
 def add_synth_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--start', nargs=3, type=T.finite_float, metavar=('X', 'Z', 'PHI_DEG'),
-                   default=list(PAPER_STARTS[0]))
-    p.add_argument('--scene', choices=('general', 'planar', 'mixed'), default='mixed')
-    p.add_argument('--controller', choices=tuple(CONTROLLERS), default='switching')
-    p.add_argument('--policy', choices=('inliers', 'parallax', 'epipole_jump', 'schedule'))
-    p.add_argument('--noise-px', type=T.non_negative_float, default=0.0)
-    p.add_argument('--focal-scale', type=T.positive_float, default=1.0)
-    p.add_argument('--principal-offset-px', type=T.finite_float, default=0.0)
-    p.add_argument('--rho', type=T.number(*RANGES['controller.rho']), default=None)
-    p.add_argument('--seed', type=T.seed, default=0)
-    p.add_argument('--duration', type=T.positive_float, default=120.0)
-    p.add_argument('--json')
-    p.add_argument('--plot')
+                   default=list(PAPER_STARTS[0]),
+                   help='start pose, paper frame (m, m, deg; default -2 -10 -20)')
+    p.add_argument('--scene', choices=('general', 'planar', 'mixed'), default='mixed',
+                   help='the synthetic points: a general scene, a plane, or both (default '
+                   'mixed)')
+    p.add_argument('--controller', choices=tuple(CONTROLLERS), default='switching',
+                   help='switching (the params file policy, or --policy), or one law alone')
+    p.add_argument('--policy', choices=('inliers', 'parallax', 'epipole_jump', 'schedule'),
+                   help='with --controller switching: the switching rule (default: the '
+                   "params file's policy.name)")
+    p.add_argument('--noise-px', type=T.non_negative_float, default=0.0,
+                   help='Gaussian image noise, standard deviation in pixels (default 0)')
+    p.add_argument('--focal-scale', type=T.positive_float, default=1.0,
+                   help='true focal length over the one the controller assumes (default 1)')
+    p.add_argument('--principal-offset-px', type=T.finite_float, default=0.0,
+                   help="error of the assumed principal point's x, in pixels (default 0)")
+    p.add_argument('--rho', type=T.number(*RANGES['controller.rho']), default=None,
+                   help="the controller's rho (default: controller.rho of the params file)")
+    p.add_argument('--seed', type=T.seed, default=0, help='seed of the scene and the noise')
+    p.add_argument('--duration', type=T.positive_float, default=120.0,
+                   help='simulated seconds (default 120; the run ends at convergence)')
+    p.add_argument('--json', help='write the summary here')
+    p.add_argument('--plot', help='write the PNG plot here')
     p.add_argument('--params', type=T.existing_path,
                    help='ROS 2 params YAML (default: the package config)')
     add_give_up_arg(p)
@@ -357,17 +368,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_synth)
     p = T.add_epilog(sub.add_parser('paper',
                                     help="regenerate the paper's Figs. 3, 5, 7, 8, 9, 10"))
-    p.add_argument('--out', default='out/paper')
-    p.add_argument('--seed', type=T.seed, default=0)
-    p.add_argument('--params', type=T.existing_path)
+    p.add_argument('--out', default='out/paper',
+                   help='directory of the figures (default out/paper)')
+    p.add_argument('--seed', type=T.seed, default=0, help='seed of the noise')
+    p.add_argument('--params', type=T.existing_path,
+                   help='ROS 2 params YAML (default: the package config)')
     p.set_defaults(func=cmd_paper)
     p = T.add_epilog(sub.add_parser('sweep', help='robustness benchmark over random starts'))
-    p.add_argument('--n', type=T.positive_int, default=200)
+    p.add_argument('--n', type=T.positive_int, default=200,
+                   help='number of random starts (default 200)')
     p.add_argument('--scene', choices=T.RENDERED_SCENES, default='mixed',
                    help='the world (photo: the rendered mixed layout with photographs, '
                    '--world sim only)')
-    p.add_argument('--noise-px', type=T.non_negative_float, default=1.0)
-    p.add_argument('--seed', type=T.seed, default=0)
+    p.add_argument('--noise-px', type=T.non_negative_float, default=1.0,
+                   help='--world synthetic: image noise, standard deviation in pixels '
+                   '(default 1)')
+    p.add_argument('--seed', type=T.seed, default=0,
+                   help='seed of the starts (run i has seed + i)')
     p.add_argument('--workers', type=T.positive_int, default=2,
                    help='worker processes (local pool or Dask LocalCluster)')
     p.add_argument('--engine', choices=engines.ENGINES, default='local',
@@ -378,8 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
                    'tcp://10.0.0.5:8786); default: a LocalCluster of --workers processes')
     p.add_argument('--world', choices=('synthetic', 'sim'), default='synthetic',
                    help='synthetic points (paper section 7.1) or the rendered PyBullet world')
-    p.add_argument('--json')
-    p.add_argument('--plot', help='sim: the success map (PNG)')
+    p.add_argument('--json', help='write the report and every run here')
+    p.add_argument('--plot', help='the success map (PNG)')
     p.add_argument('--image-profile', choices=T.IMAGE_PROFILES, default=None,
                    help='--world sim: camera realism of the rendered frames (default clean; '
                    'sim.image_profiles: noise, blur, JPEG, a lighting change between the '
@@ -398,7 +415,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='--world sim: the nodes believe the rig off by DELTA in KEY '
                    '(mount.pitch_deg, mount.forward_m, ...; repeatable): a calibration error '
                    'on purpose')
-    p.add_argument('--params', type=T.existing_path)
+    p.add_argument('--params', type=T.existing_path,
+                   help='ROS 2 params YAML (default: the package config)')
     add_give_up_arg(p)
     p.set_defaults(func=cmd_sweep)
     # subcommands that need ROS or the simulator live in experiments/ and are optional here

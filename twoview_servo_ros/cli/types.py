@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Mapping, Optional, Sequence
 
 from ..core.outcome import EXIT_CODES_HELP
 
@@ -130,6 +131,37 @@ def belief_error(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f'{text!r}: need KEY=DELTA with a finite number, '
                                          'e.g. mount.pitch_deg=1.0')
     return key, delta
+
+
+def choice(option: str, names: Sequence[str], old: Optional[Mapping[str, str]] = None,
+           value: Optional[Mapping[str, str]] = None) -> Callable[[str], str]:
+    """A ``type=`` for one of ``names`` (give ``metavar=choices_metavar(names)``).
+
+    ``old``: earlier spellings -> the name they stand for; one is taken with a note on
+    stderr that says the name to write (one spelling for one choice across the
+    subcommands: ``--world synthetic`` and ``bench --loop synthetic``). ``value``: what the
+    command receives for a name, where its code still uses another word (default the name).
+    """
+    old, value = dict(old or {}), dict(value or {})
+
+    def parse(text: str) -> str:
+        if text in old:
+            print(f'twoview-servo: {option} {text} is the old spelling of {option} '
+                  f'{old[text]}; write {old[text]}', file=sys.stderr)
+            text = old[text]
+        if text not in names:
+            raise argparse.ArgumentTypeError(f'invalid choice: {text!r} (choose from '
+                                             f'{", ".join(names)})')
+        return value.get(text, text)
+
+    parse.__name__ = f'{option} choice'
+    parse.names = tuple(names)  # type: ignore[attr-defined]
+    parse.old = old  # type: ignore[attr-defined]
+    return parse
+
+
+def choices_metavar(names: Sequence[str]) -> str:
+    return '{' + ','.join(names) + '}'
 
 
 def subcommand(sub: Any, name: str, help: str, doc: Optional[str],

@@ -42,7 +42,7 @@ What is measured (all in one run, so the figures share the machine's load):
    final distance to the target of a closed loop run with each configuration: ``--loop sim``
    runs it in the PyBullet world in this process (10 Hz camera, the core objects the nodes
    use, the controller of ``--loop-params``, by default the params file's, both
-   configurations under it), ``--loop synth`` in the
+   configurations under it), ``--loop synthetic`` in the
    synthetic point loop (``core.synthetic``) with each
    configuration's estimator settings and, as pixel noise, the median RMS Sampson residual
    its matches had on the bench frames.
@@ -103,6 +103,10 @@ from .ros import latency_ratio, parse_cpus, ros_figures, ros_lock
 from .table import TARGETS, print_table
 
 
+#: bench --loop's choices
+LOOPS = ('sim', 'synthetic', 'none')
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return T.subcommand(subparsers, 'bench', 'speed and accuracy benchmark: ours against a '
                         'tutorial baseline, the ROS nodes, the simulator', __doc__,
@@ -124,8 +128,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='ROS 2 params YAML (default: the package config/twoview_servo.yaml)')
     p.add_argument('--cpu', type=T.non_negative_int, default=None,
                    help='the core the timings run on (default: the last one allowed)')
-    p.add_argument('--loop', choices=('sim', 'synth', 'none'), default=None,
-                   help='closed loop for final_error_m (default sim, quick synth)')
+    # the worlds as sweep --world spells them; the run code still says synth
+    p.add_argument('--loop', type=T.choice('--loop', LOOPS, old={'synth': 'synthetic'},
+                                           value={'synthetic': 'synth'}),
+                   metavar=T.choices_metavar(LOOPS), default=None,
+                   help='closed loop for final_error_m: sim (the PyBullet world), synthetic '
+                   '(the synthetic points; synth, the old spelling, still works) or none '
+                   '(default sim, quick synthetic)')
     p.add_argument('--loop-duration', type=T.positive_float, default=None,
                    help='simulated seconds of the closed loop (default 1.5 controller.T2, as '
                    'sim and synth; quick 10)')
