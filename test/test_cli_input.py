@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from twoview_servo_ros import cli
+from twoview_servo_ros.cli import settings
 from twoview_servo_ros.cli import types as cli_types
 from twoview_servo_ros.core import synthetic
 from twoview_servo_ros.core.outcome import EXIT_CODES_HELP
@@ -53,6 +54,13 @@ BAD = [
     (['replay', '.', '--tolerance', 'nan'], '--tolerance', 'finite'),
     (['plot', 'no/such/bag'], 'bag', 'does not exist'),
     (['bench', '--loop', 'synthetc'], '--loop', 'invalid choice'),
+    # --set: a parameter of the schema, checked as in a params file, on every subcommand
+    (['synth', '--set', 'controller.k_cc=1'], '--set', "did you mean 'controller.k_c'"),
+    (['sweep', '--set', 'controler.k_c=1'], '--set', "unknown section 'controler'"),
+    (['sim', '--set', 'controller.T1=forty'], '--set', 'of type double'),
+    (['bench', '--set', 'limits.v_max=1000'], '--set', 'outside'),
+    (['paper', '--set', 'controller.k_c'], '--set', 'KEY=VALUE'),
+    (['replay', '.', '--set', 'policy.nam=inliers'], '--set', "did you mean 'policy.name'"),
 ]
 
 
@@ -164,7 +172,7 @@ def test_cli_defaults_blas_to_one_thread_before_numpy(preset, expected):
 
 
 # ----------------------------------------------------------------------------------------------
-# One command line: help on every flag, one spelling for one choice
+# One command line: help on every flag, one spelling for one choice, --set everywhere
 
 
 def options(parser: argparse.ArgumentParser, path=('twoview-servo',)):
@@ -212,3 +220,99 @@ def test_the_old_spelling_works_and_says_it_is_old(capsys):
     assert old.loop == new.loop  # the same closed loop
     err = capsys.readouterr().err
     assert '--loop synth is the old spelling of --loop synthetic' in err
+
+
+def test_set_is_on_every_subcommand_with_a_params_file():
+    subs = subcommands()
+    with_params = {n for n, p in subs.items() if '--params' in p._option_string_actions}
+    assert {'synth', 'sim', 'sweep', 'bench'} <= with_params
+    assert all('--set' in subs[n]._option_string_actions for n in with_params)
+
+
+def test_set_values_take_the_parameter_type():
+    parse = settings.parse_setting
+    assert parse('controller.k_c=2') == ('controller.k_c', 2.0)  # an int for a float
+    assert parse('policy.name=inliers') == ('policy.name', 'inliers')
+    assert parse('autostart=true') == ('autostart', True)
+    assert parse('camera.d=[0.1, 0]') == ('camera.d', [0.1, 0.0])
+    assert parse('target_image_path=1') == ('target_image_path', '1')  # a string as written
+    for bad in ('autostart=maybe', 'seed=1.5', 'controller.k_c=[1]'):
+        with pytest.raises(argparse.ArgumentTypeError, match=bad.split('=')[0]):
+            parse(bad)
+
+
+OVERLAID = """
+/**:
+  ros__parameters:
+    controller: {k_c: 0.2, rho: 3.0}
+/switching_controller:
+  ros__parameters:
+    controller: {k_c: 0.3}
+    limits: {v_max: 0.4}
+"""
+
+
+def test_set_beats_the_params_file_wildcard_and_node_sections(tmp_path):
+    """In the file the command reads, a --set value is in the node section of every node
+    that declares it: over the file's /** and its node sections, as ROS 2 reads them; the
+    rest of the file stays; the file goes when the command ends."""
+    from twoview_servo_ros.core import params
+    given = tmp_path / 'mine.yaml'
+    given.write_text(OVERLAID)
+    args = argparse.Namespace(params=str(given), param_sets=[
+        ('controller.k_c', 0.7), ('limits.v_max', 0.25), ('mount.forward_m', 0.1),
+        ('controller.k_c', 0.9)])  # the later one wins
+    remove = settings.overlay(args)
+    try:
+        assert args.params != str(given)
+        configs, limits = params.node_configs(args.params)
+        assert configs['controller'].k_c == 0.9 and configs['controller'].rho == 3.0
+        assert limits.v_max == 0.25
+        assert configs['mount'].forward_m == 0.1
+        for node in ('switching_controller', 'model_estimator', 'p3dx_sim'):  # mount.*
+            got = params.load_node_params(node, params.overlay_files(args.params))
+            assert got['mount.forward_m'] == 0.1, node
+    finally:
+        remove()
+    assert not Path(args.params).exists()
+    nothing = argparse.Namespace(params=None, param_sets=[])
+    settings.overlay(nothing)()
+    assert nothing.params is None
+
+
+PROBES = [('synth', 'twoview_servo_ros.cli', 'cmd_synth'),
+          ('paper', 'twoview_servo_ros.cli', 'cmd_paper'),
+          ('sweep', 'twoview_servo_ros.cli', 'cmd_sweep'),
+          ('sim', 'twoview_servo_ros.experiments.sim_run', 'run'),
+          ('bench', 'twoview_servo_ros.experiments.bench', 'run'),
+          ('replay', 'twoview_servo_ros.experiments.replay', 'replay')]
+
+
+@pytest.mark.parametrize('sub,module,func', PROBES, ids=[p[0] for p in PROBES])
+def test_set_reaches_the_command(sub, module, func, monkeypatch, tmp_path):
+    """Each command runs with --params pointing at a file with the settings in it (what
+    its runs, workers and node processes read)."""
+    import importlib
+    from twoview_servo_ros.core import params
+    seen = {}
+
+    def probe(args):
+        seen['configs'], seen['limits'] = params.node_configs(args.params)
+        seen['path'] = args.params
+        return 0
+
+    monkeypatch.setattr(importlib.import_module(module), func, probe)
+    extra = ['.'] if sub == 'replay' else []
+    assert cli.main([sub, *extra, '--set', 'controller.k_c=0.6', '--set',
+                     'limits.w_max=0.3']) == 0
+    assert seen['configs']['controller'].k_c == 0.6 and seen['limits'].w_max == 0.3
+    assert not Path(seen['path']).exists()  # removed when the command ended
+
+
+def test_a_bad_combination_of_settings_is_exit_2(capsys):
+    """Each value is checked as it is parsed; what only the whole config can check (a
+    policy name, T1 < T2) is exit 2 when the command loads it, before a run starts."""
+    assert cli.main(['synth', '--set', 'policy.name=bogus']) == 2
+    assert cli.main(['synth', '--set', 'controller.T1=500.0']) == 2
+    err = capsys.readouterr().err
+    assert 'twoview-servo: error:' in err and 'Traceback' not in err

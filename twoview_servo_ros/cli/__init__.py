@@ -11,7 +11,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 from .. import one_blas_thread
 
@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 
 from . import types as T  # noqa: E402
 from ..processes import engines, stopping  # noqa: E402
-from . import report  # noqa: E402
+from . import report, settings  # noqa: E402
 from ..core.frames import Pose2D  # noqa: E402
 from ..core.metrics import success  # noqa: E402
 from ..core.outcome import (EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_INTERRUPTED,  # noqa: E402
@@ -429,6 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
             m.add_parser(sub)
     for p in sub.choices.values():
         add_report_args(p)
+        settings.add_set_arg(p)  # every subcommand with --params
     return ap
 
 
@@ -445,7 +446,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     report.setup_logging(getattr(args, 'verbose', 0), getattr(args, 'quiet', False))
     stopping.reset()
     previous = stopping.install()
+    remove_overlay: Optional[Callable[[], None]] = None  # the --set file's cleanup
     try:
+        remove_overlay = settings.overlay(args)  # --set: a bad params file is exit 2 here
         rc = int(args.func(args) or 0)
         if rc == EXIT_INTERRUPTED:
             stopping.exit_message()
@@ -464,3 +467,5 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return EXIT_INTERRUPTED
     finally:
         stopping.restore(previous)  # cli.main called in-process (tests) leaves no trace
+        if remove_overlay is not None:
+            remove_overlay()
