@@ -316,3 +316,57 @@ def test_a_bad_combination_of_settings_is_exit_2(capsys):
     assert cli.main(['synth', '--set', 'controller.T1=500.0']) == 2
     err = capsys.readouterr().err
     assert 'twoview-servo: error:' in err and 'Traceback' not in err
+
+
+SET_DOMAIN_ID = 230  # test_rcl_reads_the_overlay_with_ros_precedence's private Context
+
+
+def overlay_of_overlaid(tmp_path) -> tuple:
+    given = tmp_path / 'mine.yaml'
+    given.write_text(OVERLAID)
+    args = argparse.Namespace(params=str(given), param_sets=[
+        ('controller.k_c', 0.7), ('camera.d', [0.1, 0.0]), ('policy.name', 'inliers')])
+    return args, settings.overlay(args)
+
+
+def test_the_overlay_has_no_yaml_aliases(tmp_path):
+    """camera.d goes to two nodes: written twice, not as an anchor and an alias (rcl's
+    parser refuses aliases: 'Will not support aliasing')."""
+    args, remove = overlay_of_overlaid(tmp_path)
+    try:
+        text = Path(args.params).read_text()
+    finally:
+        remove()
+    assert '&' not in text and '*id' not in text, text
+    assert text.count('- 0.1') == 2
+
+
+@pytest.mark.ros
+def test_rcl_reads_the_overlay_with_ros_precedence(tmp_path, ros_context):
+    """The files as a node process gets them (package defaults, then the overlay): rcl
+    parses them and the node sees the settings over the file's /** and node sections."""
+    from rclpy.node import Node
+    from twoview_servo_ros.core import params
+    args, remove = overlay_of_overlaid(tmp_path)
+    try:
+        argv = ['x', '--ros-args']
+        for f in params.overlay_files(args.params):
+            argv += ['--params-file', str(f)]
+        ctx = ros_context(SET_DOMAIN_ID, argv)
+    finally:
+        remove()
+    ctrl = Node('switching_controller', context=ctx)
+    est = Node('model_estimator', context=ctx)
+    try:
+        for name, default in (('controller.k_c', 0.0), ('controller.rho', 0.0),
+                              ('limits.v_max', 0.0), ('policy.name', '')):
+            ctrl.declare_parameter(name, default)
+        est.declare_parameter('camera.d', [0.0])
+        assert ctrl.get_parameter('controller.k_c').value == 0.7  # over /** 0.2, node 0.3
+        assert ctrl.get_parameter('controller.rho').value == 3.0  # the file's, kept
+        assert ctrl.get_parameter('limits.v_max').value == 0.4
+        assert ctrl.get_parameter('policy.name').value == 'inliers'
+        assert list(est.get_parameter('camera.d').value) == [0.1, 0.0]
+    finally:
+        ctrl.destroy_node()
+        est.destroy_node()

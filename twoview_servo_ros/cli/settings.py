@@ -113,6 +113,17 @@ def overlay_document(path: Optional[str], sets: list[tuple[str, Any]]) -> dict[s
             {P.ROS_PARAMETERS: _unflatten(flat)} for name, flat in doc.items()}
 
 
+def _no_aliases_dumper() -> type:
+    import yaml
+
+    class NoAliases(yaml.SafeDumper):
+        """rcl's params parser refuses YAML aliases (a list set on two nodes would be one)."""
+
+        def ignore_aliases(self, data: Any) -> bool:
+            return True
+    return NoAliases
+
+
 def overlay(args: argparse.Namespace) -> Callable[[], None]:
     """Point ``args.params`` (and a given ``args.loop_params``) at a file with the
     ``--set`` settings over it; returns what removes that file again (a no-op without
@@ -121,6 +132,7 @@ def overlay(args: argparse.Namespace) -> Callable[[], None]:
     sets = list(getattr(args, 'param_sets', None) or ())
     if not sets:
         return lambda: None
+    _NoAliases = _no_aliases_dumper()
     tmp = tempfile.TemporaryDirectory(prefix='twoview-servo-set-')
     try:
         for attr in PARAMS_OPTIONS:
@@ -130,7 +142,8 @@ def overlay(args: argparse.Namespace) -> Callable[[], None]:
             out = Path(tmp.name) / f'{attr}.yaml'
             out.write_text(f'# {Path(given).name if given else "the package defaults"} with '
                            f'--set ' + ' '.join(f'{k}={v!r}' for k, v in sets) + '\n'
-                           + yaml.safe_dump(overlay_document(given, sets), sort_keys=False))
+                           + yaml.dump(overlay_document(given, sets), Dumper=_NoAliases,
+                                       sort_keys=False))
             setattr(args, attr, str(out))
     except BaseException:
         tmp.cleanup()
