@@ -63,6 +63,7 @@ setup(
     description='Switching epipolar/homography visual control of a nonholonomic robot.',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': NODE_SCRIPTS + ['twoview-servo = twoview_servo_ros.cli:main'],
+        # twoview-servo through entry.py: a Ctrl-C during the command's imports exits 130
+        'console_scripts': NODE_SCRIPTS + ['twoview-servo = twoview_servo_ros.entry:main'],
     },
 )
