@@ -4,20 +4,19 @@ any moment ends with exit code 130 and no traceback.
 The command's imports (numpy, OpenCV, the experiments' modules) take a second or more, and
 ``cli.main`` installs its signal handling only once they are done and the command line is
 parsed: a Ctrl-C before that raised KeyboardInterrupt out of the import, with a traceback.
-This module imports nothing but the standard library at its top (and the package's
-``__init__``, which imports nothing heavy), and imports the command inside the ``try``.
+This module imports nothing but ``sys`` at its top (and the package's ``__init__``, which
+imports nothing heavy), and imports the command inside the ``try``.
 """
 from __future__ import annotations
 
 import sys
-from typing import Optional, Sequence
 
 #: ``core.outcome.EXIT_INTERRUPTED``, not imported from there: that import is what a
 #: Ctrl-C may interrupt
 EXIT_INTERRUPTED = 130
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     try:
         from .cli import main as cli_main
         return cli_main(argv)
