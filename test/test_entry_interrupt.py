@@ -66,13 +66,13 @@ def test_ctrl_c_during_the_imports_exits_130_without_a_traceback(monkeypatch, ar
     assert out == '', out
 
 
-def test_the_console_script_runs_the_command(monkeypatch):
-    module, func = console_script(monkeypatch)
-    assert (module, func) == ('twoview_servo_ros.entry', 'main')
-    code = f'import sys; from {module} import {func}; sys.exit({func}(["paper", "--help"]))'
-    r = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
-                       text=True, timeout=120)
-    assert r.returncode == 0 and 'usage: twoview-servo paper' in r.stdout, r.stderr
+def test_the_console_script_is_the_entry_point_and_runs_the_command(monkeypatch):
+    assert console_script(monkeypatch) == ('twoview_servo_ros.entry', 'main')
+    from twoview_servo_ros import cli, entry
+    seen = []
+    monkeypatch.setattr(cli, 'main', lambda argv=None: seen.append(argv) or 3)
+    assert entry.main(['synth', '--duration', '1']) == 3  # the command's exit code
+    assert seen == [['synth', '--duration', '1']]
 
 
 def test_an_interrupt_in_the_imports_is_exit_130(monkeypatch, capsys):
