@@ -20,9 +20,10 @@ The guard: a test that starts DDS without the ``ros`` marker, or the simulator w
 watches: ``rclpy.Context.init`` (``rclpy.init`` and every private context), ``pybullet.connect``
 (every world, every rendered run in this process) and the processes started with
 ``subprocess.Popen`` that are node processes (``python -m twoview_servo_ros.nodes.*``, the
-package's executables, the sim_teach helper, ``ros2``), the closed loop (``twoview-servo sim``,
-``python -m twoview_servo_ros.experiments.sim_run``) or a ``python -c`` program that uses
-rclpy or pybullet. What a child process starts in turn (a sweep's worker processes) is not
+package's executables, the sim_teach helper, ``ros2``), the commands that start them
+(``twoview-servo sim``, ``bench``, ``sweep --world sim``, ``python -m
+twoview_servo_ros.experiments.sim_run``) or a ``python -c`` program that uses rclpy or
+pybullet. What a child process starts in turn (a sweep's worker processes) is not
 seen. A marker name that is not registered (``@pytest.mark.slwo``) fails collection: the test
 would silently be ``fast``.
 """
@@ -127,9 +128,12 @@ CLI_MODULES = ('twoview_servo_ros.cli', 'twoview_servo_ros.entry')
 def child_needs(args: Any) -> dict[str, str]:
     """What a child process with the command line ``args`` starts: marker -> what."""
     from twoview_servo_ros.processes import graph
-    if isinstance(args, (str, bytes, Path)):
-        argv = shlex.split(args if isinstance(args, str) else str(args, 'utf-8')
-                           if isinstance(args, bytes) else str(args))
+    if isinstance(args, bytes):
+        args = args.decode()
+    if isinstance(args, str):
+        argv = shlex.split(args)  # shell=True, or a program alone
+    elif isinstance(args, Path):
+        argv = [str(args)]
     else:
         argv = [str(a) for a in args]
     if not argv:
@@ -153,9 +157,16 @@ def child_needs(args: Any) -> dict[str, str]:
         if module == f'{NODE_MODULE}{graph.NODES["p3dx_sim"]}':
             needs['sim'] = 'starts the simulator node'
     rest = argv[argv.index(module) + 1:] if module in argv else argv[1:]
-    sim_cli = ((exe == 'twoview-servo' or module in CLI_MODULES) and rest[:1] == ['sim'])
-    if not helping and (module in CLOSED_LOOP_MODULES or sim_cli):
+    command = rest[:1] if exe == 'twoview-servo' or module in CLI_MODULES else []
+    if not helping and (module in CLOSED_LOOP_MODULES or command == ['sim']):
         needs['ros'] = needs['sim'] = 'starts the closed loop of twoview-servo sim'
+    if not helping and command == ['bench']:  # its frames are rendered, its nodes DDS ones
+        needs['sim'] = 'starts twoview-servo bench (rendered frames)'
+        if '--no-ros' not in rest or '--load' in rest:
+            needs['ros'] = 'starts twoview-servo bench with its node processes'
+    world = next((b for a, b in zip(rest, rest[1:]) if a == '--world'), None)
+    if not helping and command == ['sweep'] and (world == 'sim' or '--world=sim' in rest):
+        needs['sim'] = 'starts twoview-servo sweep --world sim (rendered runs)'
     if code is not None:
         if 'rclpy' in code:
             needs['ros'] = 'starts a python -c program that uses rclpy'
