@@ -4,9 +4,9 @@ The params YAML under config/ is a ROS 2 params file (``/**: ros__parameters: {.
 node sections ``/<node>: ros__parameters: {...}``). Its sections map onto the core's config
 dataclasses by field name: ``controller.*`` -> :class:`ControllerConfig`, ``policy.*`` ->
 :class:`PolicyConfig`, ``estimator.*`` -> :class:`EstimatorConfig`, ``matcher.*`` ->
-:class:`MatcherConfig`. :data:`NODES` says which node declares which sections and which
-node-level parameters (``camera.*``, ``limits.*``, ...), so a file can be checked here
-without rclpy.
+:class:`MatcherConfig`. Which node declares which sections and which node-level
+parameters (``camera.*``, ``limits.*``, ...) is ``core.schema``'s (:data:`NODES`,
+``schema.node_params``), so a file can be checked here without rclpy.
 
 Strict: an unknown node section, key or section (``controler:``, ``ros_parameters:``,
 ``controller.k_cc``) or a value of the wrong type (``T1: "forty"``, ``k_c: true``,
@@ -28,12 +28,13 @@ from typing import Any, Iterable, Optional, Sequence
 
 import yaml
 
-from .camera import PinholeCamera
+from . import schema
 from .controllers import ControllerConfig
 from .estimation import EstimatorConfig
 from .mount import MountConfig
 from .p3dx import VelocityLimits
 from .ranges import RANGES
+from .schema import NODES, SECTION_NODE
 from .switching import PolicyConfig
 
 __all__ = ['RANGES', 'NODES', 'ParamsError', 'load_params_file', 'load_node_params',
@@ -82,54 +83,8 @@ _register_matcher()
 
 
 # ----------------------------------------------------------------------------------------------
-# The nodes: which sections each declares, and its own parameters (default, closed range).
-
-_CAM = PinholeCamera()
-_LIM = VelocityLimits()
-_STRINGS = ['']  # a string array (rclpy infers STRING_ARRAY from a list of str)
-
-#: Parameters rclpy declares on every node by itself.
-ROS_AUTOMATIC = {'use_sim_time': (False, None), 'start_type_description_service': (True, None)}
-
-#: node name -> (sections of core configs, {own parameter: (default, range or None)})
-NODES: dict[str, tuple[tuple[str, ...], dict[str, tuple[Any, Optional[tuple]]]]] = {
-    'feature_matcher': (('matcher',), {
-        'target_image_path': ('', None), 'best_effort_input': (False, None),
-        'image_transport': ('raw', None)}),
-    'model_estimator': (('estimator', 'mount'), {
-        **{f'camera.{k}': (getattr(_CAM, k), None)
-           for k in ('alpha_x', 'alpha_y', 'cx', 'cy', 'width', 'height')},
-        'camera.distortion_model': ('', None), 'camera.d': ([0.0], None),
-        'debug_image_max_hz': (5.0, (0.0, 1000.0)), 'image_transport': ('raw', None)}),
-    'switching_controller': (('controller', 'policy', 'mount'), {
-        'camera.alpha_x': (500.0, (1.0, 1e5)), 'use_stamped': (False, None),
-        'autostart': (False, None), 'watchdog_timeout_s': (0.5, (0.01, 60.0)),
-        'control_rate_hz': (0.0, (0.0, 100.0)),
-        **{f'limits.{k}': (float(getattr(_LIM, k)), (1e-3, 100.0))
-           for k in ('v_max', 'w_max', 'a_max', 'alpha_max')}}),
-    'p3dx_sim': (('mount',), {
-        'scene': ('mixed', None), 'seed': (0, (0, 2**31 - 1)),
-        'camera_rate_hz': (10.0, (0.1, 1000.0)), 'physics_hz': (240.0, (10.0, 10000.0)),
-        'camera.width': (640, (16, 4096)), 'camera.height': (480, (16, 4096)),
-        'camera.hfov_deg': (60.0, (1.0, 179.0)), 'camera.distortion_model': ('', None),
-        'camera.d': ([0.0], None), 'base.time_constant_s': (0.0, (0.0, 10.0)),
-        'base.slip_sigma': (0.0, (0.0, 0.5)), 'start_x': (1.0, None),
-        'start_z': (-3.0, None), 'start_phi_deg': (0.0, None), 'lockstep': (False, None),
-        'lockstep_timeout_s': (2.0, (0.001, 3600.0)), 'use_egl': (False, None),
-        'image_profile': ('clean', None), 'camera_latency_s': (0.0, (0.0, 10.0))}),
-    'bag_record': ((), {
-        'topics': (_STRINGS, None), 'output': ('', None), 'storage': ('mcap', None),
-        'max_bytes': (0, None), 'max_duration_s': (0.0, None),
-        'discovery_period_s': (0.5, None)}),
-    'bag_play': ((), {
-        'bag': ('', None), 'rate': (1.0, None), 'start_offset_s': (0.0, None),
-        'delay_s': (0.0, None), 'wait_for_subscribers_s': (0.0, None), 'loop': (False, None),
-        'clock': (False, None), 'clock_rate_hz': (40.0, None), 'remap': (_STRINGS, None),
-        'topics': (_STRINGS, None), 'exit_when_done': (True, None)}),
-}
-
-#: the node that owns each config section (its view of a file is the section's value)
-SECTION_NODE = {s: node for node, (secs, _) in NODES.items() for s in secs}
+# The nodes: which sections each declares and its own parameters are core.schema's
+# (:data:`NODES`, ``schema.node_params``); this module reads files against them.
 
 
 def flatten(d: dict, prefix: str = '') -> dict[str, Any]:
@@ -170,17 +125,17 @@ def all_defaults(sections: Iterable[str] = tuple(SECTIONS)) -> dict[str, Any]:
 
 def node_defaults(node: str) -> dict[str, Any]:
     """Every parameter ``node`` declares (its sections, its own, rclpy's), with defaults."""
-    sections, own = NODES[node]
-    out = all_defaults(sections)
-    out.update({k: v[0] for k, v in own.items()})
-    out.update({k: v[0] for k, v in ROS_AUTOMATIC.items()})
+    out = all_defaults(NODES[node])
+    out.update({p.name: p.value for p in schema.node_params(node)})
+    out.update({p.name: p.value for p in schema.ROS_AUTOMATIC})
     return out
 
 
 def node_ranges(node: str) -> dict[str, tuple]:
-    sections, own = NODES[node]
+    """The closed range of every parameter of ``node`` that has one."""
+    sections = NODES[node]
     out = {k: r for k, r in RANGES.items() if k.split('.', 1)[0] in sections}
-    out.update({k: v[1] for k, v in own.items() if v[1] is not None})
+    out.update({p.name: p.range for p in schema.node_params(node) if p.range is not None})
     return out
 
 
@@ -391,8 +346,8 @@ def node_configs(path: str | Path | None = None, under: Optional[dict] = None
         configs[section] = build(section, flat)
         if node == 'switching_controller':
             ctrl = flat
-    own = NODES['switching_controller'][1]
-    limits = VelocityLimits(**{n: float(ctrl.get(f'limits.{n}', own[f'limits.{n}'][0]))
+    own = node_defaults(schema.CONTROLLER)
+    limits = VelocityLimits(**{n: float(ctrl.get(f'limits.{n}', own[f'limits.{n}']))
                                for n in ('v_max', 'w_max', 'a_max', 'alpha_max')})
     return configs, limits
 

@@ -1,17 +1,32 @@
-"""What each pipeline parameter means: its unit, its description and, where there is one, the
-paper's equation. The one table of that fact.
+"""Every parameter of every node: one declaration each, with its default, range or
+choices, unit and description. The one table of that fact; no rclpy here.
 
-The rest of a parameter's schema lives where it is enforced, each once: the default is the
-config dataclass's field (``core.params.SECTIONS``), the closed range is ``core.ranges.RANGES``,
-the choices of a string field are the constants its dataclass checks. This module joins them:
+Two kinds of parameter:
 
-- :func:`describe` is the ROS ParameterDescriptor's description (``ros2 param describe``);
-- :func:`params_table` is the README's parameter table;
+- the pipeline's (``controller.*``, ``policy.*``, ``estimator.*``, ``matcher.*``,
+  ``mount.*``), the fields of the core's config dataclasses, which the non-ROS tools use
+  too. Their schema lives where it is enforced, each part once: the default is the
+  dataclass field's (``core.params.SECTIONS``), the closed range is ``core.ranges.RANGES``,
+  the choices of a string field are the constants its dataclass checks, and :data:`DOCS`
+  here gives the unit and the meaning. :func:`pipeline_params` joins them.
+- the nodes' own (``camera.*``, ``limits.*``, ``image_transport``, the simulator's and the
+  bag nodes'): :data:`NODE_PARAMS`, a :class:`Param` each, with every part written there.
+  A parameter several nodes declare (``image_transport``, ``camera.width``) is declared
+  once and names each of its nodes; two different parameters of the same name
+  (``bag_record``'s and ``bag_play``'s ``topics``) are two declarations.
+
+:data:`NODES` says which config sections each node declares; the nodes declare everything
+from here (``nodes.common``), and the strict loader of ``core.params`` checks files against
+it. From the same declarations come:
+
+- :func:`describe` / :func:`description`: the ROS ParameterDescriptor's description
+  (``ros2 param describe``);
+- :func:`params_table` is the README's parameter table (the pipeline's);
 - :func:`wildcard_yaml` is the ``/**`` block of ``config/twoview_servo.yaml``.
 
 ``python -m twoview_servo_ros.devtools.docs`` writes the README table and the YAML block
 from here, and ``test/test_schema.py`` checks that the committed files, the dataclasses, the
-ranges and the nodes' descriptors agree with this table.
+ranges and the nodes' declarations agree with this module.
 """
 from __future__ import annotations
 
@@ -19,6 +34,7 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 from .estimation import F_METHODS, H_METHODS
+from .p3dx import VelocityLimits
 from .ranges import RANGES
 from .switching import POLICIES
 
@@ -189,29 +205,260 @@ DOCS: dict[str, Doc] = {
 }
 
 
+# ----------------------------------------------------------------------------------------------
+# The nodes
+
+SIM, MATCHER, ESTIMATOR, CONTROLLER = 'p3dx_sim', 'feature_matcher', 'model_estimator', \
+    'switching_controller'
+RECORD, PLAY = 'bag_record', 'bag_play'
+
+#: node name -> the config sections it declares (every field of each), in the order of the
+#: params file's node sections (the data flow, then the bag tools)
+NODES: dict[str, tuple[str, ...]] = {
+    SIM: ('mount',),  # the true camera's pose on the simulated base
+    MATCHER: ('matcher',),
+    ESTIMATOR: ('estimator', 'mount'),
+    CONTROLLER: ('controller', 'policy', 'mount'),
+    RECORD: (),
+    PLAY: (),
+}
+
+#: section -> the node whose view of a params file builds that section's config for the
+#: non-ROS tools (``core.params.node_configs``). ``mount``: the simulator's, as it has been.
+SECTION_NODE: dict[str, str] = {'matcher': MATCHER, 'estimator': ESTIMATOR,
+                                'controller': CONTROLLER, 'policy': CONTROLLER, 'mount': SIM}
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter as its nodes declare it.
+
+    ``name``: dotted, as a params file nests it. ``default``: its ROS type is the default's
+    (an array as a tuple here; nodes get a list, :attr:`value`). ``unit``: '' for a pure
+    number, a flag or a name. ``text``: one line, what and why. ``range``: closed
+    ``(lo, hi)``, the descriptor's range, so rclpy refuses a value outside it (None: none).
+    ``choices``: the values a string takes, refused otherwise at declaration (None: not
+    fixed). ``nodes``: the nodes that declare it.
+    """
+
+    name: str
+    default: Any
+    unit: str
+    text: str
+    nodes: tuple[str, ...]
+    range: Optional[tuple[float, float]] = None
+    choices: Optional[tuple[str, ...]] = None
+
+    @property
+    def value(self) -> Any:
+        """The default as a node declares it: a new list for an array."""
+        return list(self.default) if isinstance(self.default, tuple) else self.default
+
+
+_SIM_ESTIMATOR = (SIM, ESTIMATOR)
+_LIM = VelocityLimits()
+_LIMIT_UNITS = {'v_max': 'm/s', 'w_max': 'rad/s', 'a_max': 'm/s^2', 'alpha_max': 'rad/s^2'}
+_LIMIT_TEXT = {'v_max': 'speed', 'w_max': 'turn rate', 'a_max': 'acceleration',
+               'alpha_max': 'angular acceleration'}
+_LENS_CHOICES = "'' (none), plumb_bob, rational_polynomial or equidistant"
+
+#: every node-level parameter, once
+NODE_PARAMS: tuple[Param, ...] = (
+    # -- the simulator (p3dx_sim)
+    Param('scene', 'mixed', '', 'the simulated world: planar, general, mixed (procedural '
+          'textures) or photo (the mixed layout textured with photographs)', (SIM,),
+          choices=('planar', 'general', 'mixed', 'photo')),
+    Param('seed', 0, '', 'seed of the scene (textures and layout), of the wheel slip and of '
+          'the image noise', (SIM,), range=(0, 2**31 - 1)),
+    Param('camera_rate_hz', 10.0, 'Hz', 'frames per simulated second', (SIM,),
+          range=(0.1, 1000.0)),
+    Param('physics_hz', 240.0, 'Hz', 'physics substeps per simulated second', (SIM,),
+          range=(10.0, 10000.0)),
+    # -- the camera: the estimator's fallback until camera/camera_info arrives, the
+    #    controller's focal length until then, the simulator's true camera
+    Param('camera.alpha_x', 500.0, 'px', "focal length until camera/camera_info "
+          "arrives: the estimator's fallback intrinsics, the controller's gains",
+          (ESTIMATOR, CONTROLLER), range=(1.0, 1e5)),
+    Param('camera.alpha_y', 500.0, 'px', "vertical focal length, the estimator's "
+          'fallback until camera/camera_info arrives', (ESTIMATOR,), range=(1.0, 1e5)),
+    Param('camera.cx', 320.0, 'px', "principal point x, the estimator's fallback until "
+          'camera/camera_info arrives', (ESTIMATOR,), range=(0.0, 1e5)),
+    Param('camera.cy', 240.0, 'px', "principal point y, the estimator's fallback until "
+          'camera/camera_info arrives', (ESTIMATOR,), range=(0.0, 1e5)),
+    Param('camera.width', 640, 'px', "image width: the simulator's images; the estimator's "
+          'fallback until camera/camera_info arrives', _SIM_ESTIMATOR, range=(16, 4096)),
+    Param('camera.height', 480, 'px', "image height: the simulator's images; the "
+          "estimator's fallback until camera/camera_info arrives", _SIM_ESTIMATOR,
+          range=(16, 4096)),
+    Param('camera.hfov_deg', 60.0, 'deg', 'horizontal field of view of the simulated image '
+          'as delivered (distorted, with a lens)', (SIM,), range=(1.0, 179.0)),
+    Param('camera.distortion_model', '', '', f'lens model, as camera_info names it: '
+          f"{_LENS_CHOICES}; the simulator's lens, the estimator's fallback until "
+          'camera/camera_info arrives (a lens it cannot use: no geometry, named in the '
+          'diagnostics)', _SIM_ESTIMATOR),
+    Param('camera.d', (0.0,), '', 'lens coefficients (5 plumb_bob, 8 rational_polynomial, '
+          "4 equidistant; all zero: none): the simulator's lens, the estimator's fallback",
+          _SIM_ESTIMATOR),
+    Param('camera_latency_s', 0.0, 's', "from a frame's exposure (its stamp) to its "
+          "publication, the world moving on meanwhile: a real camera's delay", (SIM,),
+          range=(0.0, 10.0)),
+    Param('base.time_constant_s', 0.0, 's', 'first-order lag of the wheel speeds behind '
+          'the commanded ones (0: none)', (SIM,), range=(0.0, 10.0)),
+    Param('base.slip_sigma', 0.0, '', 'wheel slip: each wheel speed scaled by 1 + N(0, '
+          'sigma), redrawn every 0.5 s, seeded by seed (0: none)', (SIM,), range=(0.0, 0.5)),
+    Param('start_x', 1.0, 'm', "start pose x, paper frame (the paper's real-robot start)",
+          (SIM,)),
+    Param('start_z', -3.0, 'm', 'start pose z, paper frame (the target at 0)', (SIM,)),
+    Param('start_phi_deg', 0.0, 'deg', 'start heading, paper frame', (SIM,)),
+    Param('lockstep', False, '', 'step only after a cmd_vel answered the last frame '
+          '(repeatable runs); false: real time', (SIM,)),
+    Param('lockstep_timeout_s', 2.0, 's', 'wall time to wait for cmd_vel in lockstep '
+          'before stepping with the last command', (SIM,), range=(0.001, 3600.0)),
+    Param('use_egl', False, '', 'render with the EGL plugin (GPU) if available', (SIM,)),
+    Param('image_profile', 'clean', '', 'camera realism of the rendered frames '
+          '(sim.image_profiles: noise, blur, JPEG, a lighting change between the target '
+          'capture and homing; noise seeded by seed and frame)', (SIM,),
+          choices=('clean', 'realistic', 'harsh')),
+    # -- the matcher (feature_matcher)
+    Param('target_image_path', '', '', 'target image file (cv2.imread), read once at start; '
+          'empty: the target/image topic or the capture_target service', (MATCHER,)),
+    Param('best_effort_input', False, '', 'subscribe camera/image_raw best-effort (to match '
+          'a best-effort camera driver)', (MATCHER,)),
+    Param('image_transport', 'raw', '', 'raw: sensor_msgs/Image on camera/image_raw; '
+          'compressed: sensor_msgs/CompressedImage (JPEG, PNG) on camera/image_raw/'
+          "compressed (the matcher's target too, on target/image/compressed); the "
+          "estimator's debug view takes the matcher's", (MATCHER, ESTIMATOR),
+          choices=('raw', 'compressed')),
+    # -- the estimator (model_estimator)
+    Param('debug_image_max_hz', 5.0, 'Hz', 'most two_view/debug_image frames per second of '
+          'image time, drawn only while subscribed (0: never)', (ESTIMATOR,),
+          range=(0.0, 1000.0)),
+    # -- the controller (switching_controller)
+    Param('use_stamped', False, '', 'publish cmd_vel as TwistStamped instead of Twist',
+          (CONTROLLER,)),
+    Param('autostart', False, '', 'start servoing without waiting for the start service',
+          (CONTROLLER,)),
+    Param('watchdog_timeout_s', 0.5, 's', 'node clock without geometry before the robot is '
+          'stopped (three frame periods where the camera is slower)', (CONTROLLER,),
+          range=(0.01, 60.0)),
+    Param('control_rate_hz', 0.0, 'Hz', 'between the frames of a camera slower than this, '
+          'commands at this rate (node clock) from the pose predicted with the commands sent '
+          '(0: answer frames only; not with the lockstep simulator, whose clock stands still '
+          'between frames)', (CONTROLLER,), range=(0.0, 100.0)),
+    *(Param(f'limits.{k}', float(getattr(_LIM, k)), _LIMIT_UNITS[k],
+            f'most commanded {_LIMIT_TEXT[k]} (core.p3dx.VelocityLimits, applied by '
+            'p3dx.saturate)', (CONTROLLER,), range=(1e-3, 100.0))
+      for k in ('v_max', 'w_max', 'a_max', 'alpha_max')),
+    # -- the recorder (bag_record)
+    Param('topics', ('camera/image_raw', 'camera/camera_info', 'cmd_vel', 'servo/state',
+                     'two_view/geometry', 'odom', 'clock'), '',
+          'topics to record: name (type from the graph) or name:pkg/msg/Type (subscribed at '
+          'once)', (RECORD,)),
+    Param('output', '', '', 'bag directory to create, never overwritten (empty: '
+          'rosbag2_<UTC time>)', (RECORD,)),
+    Param('storage', 'mcap', '', 'storage plugin of the bag', (RECORD,),
+          choices=('mcap', 'sqlite3')),
+    Param('max_bytes', 0, 'bytes', 'split the bag past this size per file (0: never)',
+          (RECORD,)),
+    Param('max_duration_s', 0.0, 's', 'split the bag past this duration per file (0: never)',
+          (RECORD,)),
+    Param('discovery_period_s', 0.5, 's', 'between searches of the graph for topics not yet '
+          'subscribed', (RECORD,)),
+    # -- the player (bag_play)
+    Param('bag', '', '', 'the rosbag2 directory (or one .mcap / .db3 file) to play; '
+          'required', (PLAY,)),
+    Param('rate', 1.0, '', 'playback speed factor (2: twice as fast)', (PLAY,)),
+    Param('start_offset_s', 0.0, 's', 'skip this much at the start of the bag', (PLAY,)),
+    Param('delay_s', 0.0, 's', 'wall time to wait before the first message', (PLAY,)),
+    Param('wait_for_subscribers_s', 0.0, 's', 'wait up to this long for every played topic '
+          'to have a subscriber', (PLAY,)),
+    Param('loop', False, '', 'play again at the end', (PLAY,)),
+    Param('clock', False, '', "publish /clock from the bag's time (the bag's own /clock is "
+          'then not played)', (PLAY,)),
+    Param('clock_rate_hz', 40.0, 'Hz', '/clock publication rate while waiting', (PLAY,)),
+    Param('remap', ('',), '', 'topic renames "from:=to" (empty strings are ignored)',
+          (PLAY,)),
+    Param('topics', ('',), '', 'topics to play (empty: all)', (PLAY,)),
+    Param('exit_when_done', True, '', 'shut down after the last message (as ros2 bag play)',
+          (PLAY,)),
+)
+
+#: what rclpy declares on every node by itself: known to the strict loader, not written in
+#: the params file (launch files and ``twoview-servo`` set use_sim_time per node)
+ROS_AUTOMATIC: tuple[Param, ...] = (
+    Param('use_sim_time', False, '', 'the node clock follows /clock (rclpy)', tuple(NODES)),
+    Param('start_type_description_service', True, '', "serve the node's message type "
+          'descriptions (rclpy)', tuple(NODES)),
+)
+
+
+def node_params(node: str) -> tuple[Param, ...]:
+    """The parameters ``node`` declares besides its config sections, in declaration order."""
+    if node not in NODES:
+        raise KeyError(f'unknown node {node!r}')
+    return tuple(p for p in NODE_PARAMS if node in p.nodes)
+
+
+def param(node: str, name: str) -> Param:
+    """``node``'s own parameter ``name`` (KeyError where it declares none by that name)."""
+    for p in node_params(node):
+        if p.name == name:
+            return p
+    raise KeyError(f'{node} declares no parameter {name!r} of its own')
+
+
+def pipeline_params() -> list[Param]:
+    """The fields of the config sections as :class:`Param` s: default from the dataclass,
+    range from ``core.ranges``, unit, text and choices from :data:`DOCS`."""
+    out = []
+    for name, default in _defaults().items():
+        section = name.split('.', 1)[0]
+        d = DOCS[name]
+        out.append(Param(name, tuple(default) if isinstance(default, list) else default,
+                         d.unit, d.text, tuple(n for n, s in NODES.items() if section in s),
+                         RANGES.get(name), d.choices))
+    return out
+
+
+def all_params() -> list[Param]:
+    """Every declaration: the pipeline's, then the nodes' own."""
+    return pipeline_params() + list(NODE_PARAMS)
+
+
+# ----------------------------------------------------------------------------------------------
+# Descriptions
+
+
 def _fmt_num(v: float) -> str:
     return str(v) if isinstance(v, int) else f'{v:g}'
 
 
-def range_text(name: str) -> str:
-    """``[lo, hi]`` from ``core.ranges.RANGES``, '' where the parameter has none."""
-    rng = RANGES.get(name)
+def _range_of(rng: Optional[tuple]) -> str:
     return f'[{_fmt_num(rng[0])}, {_fmt_num(rng[1])}]' if rng else ''
+
+
+def range_text(name: str) -> str:
+    """``[lo, hi]`` of a pipeline parameter from ``core.ranges.RANGES``, '' where none."""
+    return _range_of(RANGES.get(name))
+
+
+def description(p: Param) -> str:
+    """The ROS ParameterDescriptor description: the text, unit, choices, range, default."""
+    parts = [p.text]
+    if p.unit:
+        parts.append(f'unit {p.unit}')
+    if p.choices:
+        parts.append('one of ' + ', '.join(c if c else "''" for c in p.choices))
+    if p.range:
+        parts.append(f'range {_range_of(p.range)}')
+    parts.append(f'default {p.value!r}')
+    return '; '.join(parts)
 
 
 def describe(name: str, default: Any) -> str:
     """The ROS ParameterDescriptor description of one pipeline parameter."""
     d = DOCS[name]
-    parts = [d.text]
-    if d.unit:
-        parts.append(f'unit {d.unit}')
-    if d.choices:
-        parts.append('one of ' + ', '.join(d.choices))
-    rng = range_text(name)
-    if rng:
-        parts.append(f'range {rng}')
-    parts.append(f'default {default!r}')
-    return '; '.join(parts)
+    return description(Param(name, default, d.unit, d.text, (), RANGES.get(name), d.choices))
 
 
 def yaml_value(v: Any) -> str:
@@ -231,8 +478,12 @@ def yaml_value(v: Any) -> str:
 
 
 def _defaults() -> dict[str, Any]:
-    from .params import all_defaults  # params imports this module's neighbours, not this
+    from .params import all_defaults  # params imports this module
     return all_defaults()
+
+
+# ----------------------------------------------------------------------------------------------
+# The README's table and the params file's /** block
 
 
 def params_table() -> str:

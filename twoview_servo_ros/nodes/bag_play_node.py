@@ -37,10 +37,11 @@ from rosbags.interfaces import QosDurability, QosReliability
 from rosbags.rosbag2.metadata import parse_qos
 from rosgraph_msgs.msg import Clock
 
+from ..core import schema
 from ..wire.bag import BagError, BagReader
 from . import conversions as conv
 from .bag_record_node import message_class
-from .common import declare_with_descriptor, run_node
+from .common import declare_node_params, run_node
 
 CLOCK_TOPIC = '/clock'
 # Once every played topic has a subscriber, wait this long before the first message: the
@@ -88,24 +89,18 @@ class BagPlayNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('bag_play', **kwargs)
-        path = declare_with_descriptor(self, 'bag', '', 'the rosbag2 directory to play')
-        self.rate = float(declare_with_descriptor(self, 'rate', 1.0, 'playback speed factor'))
-        self.start_offset_s = float(declare_with_descriptor(
-            self, 'start_offset_s', 0.0, 'skip this many seconds at the start of the bag'))
-        self.delay_s = float(declare_with_descriptor(
-            self, 'delay_s', 0.0, 'wall seconds to wait before the first message'))
-        self.wait_subs_s = float(declare_with_descriptor(
-            self, 'wait_for_subscribers_s', 0.0,
-            'wait up to this long for every played topic to have a subscriber'))
-        self.loop = bool(declare_with_descriptor(self, 'loop', False, 'play again at the end'))
-        self.publish_clock = bool(declare_with_descriptor(
-            self, 'clock', False, 'publish /clock from the bag time'))
-        self.clock_rate_hz = float(declare_with_descriptor(
-            self, 'clock_rate_hz', 40.0, '/clock publication rate while waiting (Hz)'))
-        remap = declare_with_descriptor(self, 'remap', [''], 'topic renames "from:=to"')
-        only = declare_with_descriptor(self, 'topics', [''], 'topics to play (empty: all)')
-        self.exit_when_done = bool(declare_with_descriptor(
-            self, 'exit_when_done', True, 'shut down after the last message'))
+        own = declare_node_params(self, schema.PLAY)
+        path = own['bag']
+        self.rate = float(own['rate'])
+        self.start_offset_s = float(own['start_offset_s'])
+        self.delay_s = float(own['delay_s'])
+        self.wait_subs_s = float(own['wait_for_subscribers_s'])
+        self.loop = bool(own['loop'])
+        self.publish_clock = bool(own['clock'])
+        self.clock_rate_hz = float(own['clock_rate_hz'])
+        remap = own['remap']
+        only = own['topics']
+        self.exit_when_done = bool(own['exit_when_done'])
         if not path:
             raise ValueError('parameter "bag" (the bag directory) is required')
         if not (self.rate > 0.0 and self.rate < float('inf')):

@@ -35,12 +35,11 @@ from typing import Any, Optional
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..core import schema
 from ..wire.bag import BagError, BagWriter, qos_profile_yaml, typestore
-from ..wire.bag.io import STORAGES, normalise_msgtype
-from .common import declare_with_descriptor, run_node, steady_clock
+from ..wire.bag.io import normalise_msgtype
+from .common import declare_node_params, run_node, steady_clock
 
-DEFAULT_TOPICS = ('camera/image_raw', 'camera/camera_info', 'cmd_vel', 'servo/state',
-                  'two_view/geometry', 'odom', 'clock')
 SUBSCRIPTION_DEPTH = 100
 
 
@@ -91,21 +90,13 @@ class BagRecordNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('bag_record', **kwargs)
-        topics = declare_with_descriptor(
-            self, 'topics', list(DEFAULT_TOPICS),
-            'topics to record: "name" (type from the graph) or "name:pkg/msg/Type"')
-        output = declare_with_descriptor(
-            self, 'output', '', 'bag directory to create (empty: rosbag2_<UTC time>)')
-        storage = declare_with_descriptor(self, 'storage', 'mcap', 'mcap or sqlite3')
-        max_bytes = int(declare_with_descriptor(
-            self, 'max_bytes', 0, 'split the bag past this many bytes per file (0: never)'))
-        max_duration = float(declare_with_descriptor(
-            self, 'max_duration_s', 0.0, 'split the bag past this many seconds (0: never)'))
-        period = float(declare_with_descriptor(
-            self, 'discovery_period_s', 0.5,
-            'seconds between searches of the graph for topics not yet subscribed'))
-        if storage not in STORAGES:
-            raise ValueError(f'storage must be one of {sorted(STORAGES)}, got {storage!r}')
+        own = declare_node_params(self, schema.RECORD)  # storage: mcap or sqlite3
+        topics = own['topics']
+        output = own['output']
+        storage = own['storage']
+        max_bytes = int(own['max_bytes'])
+        max_duration = float(own['max_duration_s'])
+        period = float(own['discovery_period_s'])
         if max_bytes < 0 or max_duration < 0:
             raise ValueError('max_bytes and max_duration_s must be >= 0')
         self.wanted: dict[str, Optional[str]] = {}

@@ -3,9 +3,10 @@
 - :func:`run_node` is the ``main()`` of ros2/demos: init, spin, catch Ctrl-C and external
   shutdown, then ``destroy_node()`` and ``try_shutdown()``.
 - :class:`SectionParams` declares the parameters of core config sections from
-  ``core.params`` (the one source of names, defaults and ranges), with descriptors so rclpy
-  rejects out-of-range values itself, and validates cross-field updates with
-  ``params.validate_flat``.
+  ``core.params`` and ``core.schema`` (the one source of names, defaults and ranges), with
+  descriptors so rclpy rejects out-of-range values itself, and validates cross-field updates
+  with ``params.validate_flat``; :func:`declare_node_params` declares a node's own
+  parameters from ``core.schema`` the same way.
 - :class:`Diagnostics` publishes a ``diagnostic_msgs/DiagnosticArray`` on ``diagnostics``:
   one status per node with its state and counters of rejected inputs.
 - :func:`latest_only_qos`: keep-last depth 1, so a slow node processes only the newest frame
@@ -174,6 +175,27 @@ def declare_with_descriptor(node: Node, name: str, value: Any, description: str,
         node.get_logger().error(f'invalid parameters, not starting: {reason}')
         raise params.ParamsError(reason) from exc
     return param_value(node, name)
+
+
+def declare_node_params(node: Node, schema_node: str) -> dict[str, Any]:
+    """Declare the parameters of ``schema_node`` (its name in ``core.schema``, whatever the
+    node is renamed to) besides its config sections: each with the schema's default,
+    description and range. Returns ``{name: value}``.
+
+    A string outside its ``choices`` raises ``params.ParamsError`` naming the parameter and
+    the choices, after an error line in the node's log, as a wrong type or a value out of
+    range does (``declare_with_descriptor``).
+    """
+    out = {}
+    for p in schema.node_params(schema_node):
+        val = declare_with_descriptor(node, p.name, p.value, schema.description(p), p.range)
+        if p.choices is not None and val not in p.choices:
+            reason = (f'{p.name}: {val!r} is not one of '
+                      f"{', '.join(repr(c) for c in p.choices)}")
+            node.get_logger().error(f'invalid parameters, not starting: {reason}')
+            raise params.ParamsError(reason)
+        out[p.name] = val
+    return out
 
 
 def param_value(node: Node, name: str) -> Any:

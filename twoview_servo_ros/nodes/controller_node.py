@@ -46,16 +46,14 @@ from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
-from ..core import params
+from ..core import params, schema
 from ..core.p3dx import VelocityLimits
 from ..core.servo import ServoLoop
 from ..core.timeline import MAX_PREDICT_S
 from ..wire.layouts import trigger_message
 from . import conversions as conv
-from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
+from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_node_params,
                      latest_only_qos, run_node, steady_clock, transient_local_qos)
-
-_LIMITS = VelocityLimits()
 # How long the final zero cmd_vel waits, at shutdown, for every subscriber to acknowledge it.
 FINAL_ZERO_ACK_S = 1.0
 
@@ -67,28 +65,14 @@ class ControllerNode(Node):
         super().__init__('switching_controller', **kwargs)
         self.params = SectionParams(self, ['controller', 'policy', 'mount'],
                                     on_change=self._on_params)
-        self.alpha_x = float(declare_with_descriptor(
-            self, 'camera.alpha_x', 500.0,
-            'fallback focal length (px) used until camera/camera_info is received',
-            (1.0, 1e5)))
-        self.use_stamped = bool(declare_with_descriptor(
-            self, 'use_stamped', False, 'publish cmd_vel as TwistStamped instead of Twist'))
-        self.autostart = bool(declare_with_descriptor(
-            self, 'autostart', False, 'start servoing without waiting for the start service'))
-        self.watchdog_timeout_s = float(declare_with_descriptor(
-            self, 'watchdog_timeout_s', 0.5,
-            'seconds (node clock) without geometry before the robot is stopped', (0.01, 60.0)))
-        self.control_rate_hz = float(declare_with_descriptor(
-            self, 'control_rate_hz', 0.0, 'between the frames of a camera slower than this, '
-            'commands at this rate (node clock) from the pose predicted with the commands sent '
-            '(0: answer frames only; not with the lockstep simulator, whose clock stands still '
-            'between frames)', (0.0, 100.0)))
-        lim = {}
-        for name in ('v_max', 'w_max', 'a_max', 'alpha_max'):
-            lim[name] = float(declare_with_descriptor(
-                self, f'limits.{name}', float(getattr(_LIMITS, name)),
-                f'VelocityLimits.{name} applied by p3dx.saturate (SI units)', (1e-3, 100.0)))
-        self.limits = VelocityLimits(**lim)
+        own = declare_node_params(self, schema.CONTROLLER)
+        self.alpha_x = float(own['camera.alpha_x'])  # until camera_info arrives
+        self.use_stamped = bool(own['use_stamped'])
+        self.autostart = bool(own['autostart'])
+        self.watchdog_timeout_s = float(own['watchdog_timeout_s'])
+        self.control_rate_hz = float(own['control_rate_hz'])
+        self.limits = VelocityLimits(**{name: float(own[f'limits.{name}'])
+                                        for name in ('v_max', 'w_max', 'a_max', 'alpha_max')})
         self.alpha_from_info = False
         self.camera_error = ''  # why the last camera_info was refused ('' when usable)
         self.clock_warned = False

@@ -36,44 +36,25 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import Float64MultiArray
 
 from ..wire import layouts
-from ..core import params
+from ..core import params, schema
 from ..core.camera import PinholeCamera
 from ..core.debug_view import draw_debug_image
 from ..core.estimation import TwoViewEstimator
 from ..core.geometry_types import TwoViewGeometry
 from ..core.lens import Lens, LensError, optics_for
 from . import conversions as conv
-from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
+from .common import (Diagnostics, SectionParams, declare_node_params, latest_only_qos,
                      run_node, transient_local_qos)
 
 DEBUG_IMAGES_KEPT = 4  # current images kept to pair with their matches (by stamp)
 
 
-_DEFAULT_CAMERA = PinholeCamera()
-
-
-def declare_camera_params(node: Node) -> PinholeCamera:
-    """The ``camera.*`` fallback intrinsics (used until camera_info arrives)."""
-    vals = {}
-    for name, unit in (('alpha_x', 'px'), ('alpha_y', 'px'), ('cx', 'px'), ('cy', 'px'),
-                       ('width', 'px'), ('height', 'px')):
-        vals[name] = declare_with_descriptor(
-            node, f'camera.{name}', getattr(_DEFAULT_CAMERA, name),
-            f'fallback intrinsics ({unit}) used until camera/camera_info is received')
-    return PinholeCamera(float(vals['alpha_x']), float(vals['alpha_y']), float(vals['cx']),
-                         float(vals['cy']), int(vals['width']), int(vals['height']))
-
-
-def declare_lens_params(node: Node) -> tuple[str, list[float]]:
-    """The ``camera.distortion_model`` and ``camera.d`` fallback lens (until camera_info)."""
-    model = declare_with_descriptor(
-        node, 'camera.distortion_model', '', "fallback lens model used until "
-        "camera/camera_info is received: '' (none), plumb_bob, rational_polynomial or "
-        'equidistant')
-    d = declare_with_descriptor(
-        node, 'camera.d', [0.0], 'fallback distortion coefficients (5 for plumb_bob, 8 for '
-        'rational_polynomial, 4 for equidistant; all zero: none)')
-    return str(model), [float(v) for v in d]
+def fallback_camera(own: dict) -> PinholeCamera:
+    """The ``camera.*`` fallback intrinsics (used until camera_info arrives) from the node's
+    declared parameters."""
+    return PinholeCamera(float(own['camera.alpha_x']), float(own['camera.alpha_y']),
+                         float(own['camera.cx']), float(own['camera.cy']),
+                         int(own['camera.width']), int(own['camera.height']))
 
 
 class EstimatorNode(Node):
@@ -82,20 +63,16 @@ class EstimatorNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('model_estimator', **kwargs)
         self.params = SectionParams(self, ['estimator', 'mount'], on_change=self._on_params)
-        self.camera = declare_camera_params(self)
+        own = declare_node_params(self, schema.ESTIMATOR)
+        self.camera = fallback_camera(own)
         self.camera_from_info = False
-        model, d = declare_lens_params(self)
+        model = str(own['camera.distortion_model'])
+        d = [float(v) for v in own['camera.d']]
         self.lens: Lens = Lens()
         self.lens_error = ''  # why the lens in force was refused ('' when it is in use)
-        self.debug_max_hz = float(declare_with_descriptor(
-            self, 'debug_image_max_hz', 5.0, 'most two_view/debug_image frames per second of '
-            'image time, drawn only while subscribed (0: never)', (0.0, 1000.0)))
-        self.debug_transport = declare_with_descriptor(
-            self, 'image_transport', 'raw', 'the debug image\'s camera input: raw '
-            '(camera/image_raw) or compressed (camera/image_raw/compressed), as the matcher')
-        if self.debug_transport not in ('raw', 'compressed'):
-            raise ValueError(f'image_transport must be raw or compressed, '
-                             f'got {self.debug_transport!r}')
+        self.debug_max_hz = float(own['debug_image_max_hz'])
+        # the debug image's camera input, as the matcher's: raw or compressed
+        self.debug_transport = own['image_transport']
         self.diag = Diagnostics(self)
         self.debug = DebugView(self)
         self._set_lens(model, d, 'parameters')

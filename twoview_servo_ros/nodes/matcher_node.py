@@ -32,14 +32,12 @@ from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from ..wire import layouts
-from ..core import params
+from ..core import params, schema
 from ..core.features import FeatureMatcher
 from ..wire.layouts import trigger_message
 from . import conversions as conv
-from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_with_descriptor,
+from .common import (LOG_THROTTLE_S, Diagnostics, SectionParams, declare_node_params,
                      latest_only_qos, run_node, transient_local_qos)
-
-TRANSPORTS = ('raw', 'compressed')
 
 
 class MatcherNode(Node):
@@ -48,18 +46,10 @@ class MatcherNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('feature_matcher', **kwargs)
         self.params = SectionParams(self, ['matcher'], on_change=self._rebuild)
-        self.target_path = declare_with_descriptor(
-            self, 'target_image_path', '', 'target image file (cv2.imread); empty: none')
-        best_effort = declare_with_descriptor(
-            self, 'best_effort_input', False,
-            'subscribe camera/image_raw best-effort (to match a best-effort camera driver)')
-        self.transport = declare_with_descriptor(
-            self, 'image_transport', 'raw', 'raw: sensor_msgs/Image on camera/image_raw and '
-            'target/image; compressed: sensor_msgs/CompressedImage (JPEG, PNG) on '
-            'camera/image_raw/compressed and target/image/compressed')
-        if self.transport not in TRANSPORTS:
-            raise ValueError(f'image_transport must be one of {TRANSPORTS}, '
-                             f'got {self.transport!r}')
+        own = declare_node_params(self, schema.MATCHER)  # image_transport: raw or compressed
+        self.target_path = own['target_image_path']
+        best_effort = bool(own['best_effort_input'])
+        self.transport = own['image_transport']
         self.diag = Diagnostics(self)
         self.matcher = FeatureMatcher(self.params.configs()['matcher'])
         self._target_image: Optional[tuple[np.ndarray, bool]] = None

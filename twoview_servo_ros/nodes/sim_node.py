@@ -46,13 +46,14 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
+from ..core import schema
 from ..core.frames import Pose2D
 from ..core.lens import Lens
 from ..wire.layouts import trigger_message
 from ..sim.image_profiles import apply_profile, frame_rng, get_profile
 from ..sim.world import CameraSpec, P3DXWorld
 from . import conversions as conv
-from .common import (Diagnostics, SectionParams, declare_with_descriptor, latest_only_qos,
+from .common import (Diagnostics, SectionParams, declare_node_params, latest_only_qos,
                      run_node, steady_clock)
 
 POLL_S = 0.01
@@ -66,50 +67,27 @@ class SimNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('p3dx_sim', **kwargs)
-
-        def d(name, val, desc, rng=None):
-            return declare_with_descriptor(self, name, val, desc, rng)
-
-        scene = d('scene', 'mixed', 'the simulated world: planar | general | mixed '
-                  '(procedural textures) | photo (the mixed layout textured with photographs)')
-        seed = int(d('seed', 0, 'seed of the scene textures and layout', (0, 2**31 - 1)))
-        self.camera_rate_hz = float(d('camera_rate_hz', 10.0, 'frames per simulated second',
-                                      (0.1, 1000.0)))
-        physics_hz = float(d('physics_hz', 240.0, 'physics substeps per simulated second',
-                             (10.0, 10000.0)))
-        # the true camera's pose on the base: read once (a later set changes the parameter,
-        # not the built world)
+        # all read once: a later set changes the parameter, not the built world
+        own = declare_node_params(self, schema.SIM)
+        scene = str(own['scene'])
+        seed = int(own['seed'])
+        self.camera_rate_hz = float(own['camera_rate_hz'])
+        physics_hz = float(own['physics_hz'])
+        # the true camera's pose on the base
         self.mount_params = SectionParams(self, ['mount'])
         spec = CameraSpec.with_rig(
-            self.mount_params.configs()['mount'], self._declare_lens(d),
-            width=int(d('camera.width', 640, 'image width (px)', (16, 4096))),
-            height=int(d('camera.height', 480, 'image height (px)', (16, 4096))),
-            hfov_deg=float(d('camera.hfov_deg', 60.0, 'horizontal field of view (deg) of the '
-                             'image as delivered (distorted, with a lens)', (1.0, 179.0))))
-        time_constant_s = float(d('base.time_constant_s', 0.0, 'first-order lag (s) of the '
-                                  'wheel speeds behind the commanded ones (0: none)',
-                                  (0.0, 10.0)))
-        slip_sigma = float(d('base.slip_sigma', 0.0, 'wheel slip: each wheel speed scaled by '
-                             '1 + N(0, sigma), redrawn every 0.5 s, seeded by seed (0: none)',
-                             (0.0, 0.5)))
-        self.start_pose = Pose2D(float(d('start_x', 1.0, 'start x (m, paper frame)')),
-                                 float(d('start_z', -3.0, 'start z (m, paper frame)')),
-                                 math.radians(float(d('start_phi_deg', 0.0,
-                                                      'start heading (deg, paper frame)'))))
-        self.lockstep = bool(d('lockstep', False,
-                               'step only after a cmd_vel answered the last frame'))
-        self.lockstep_timeout_s = float(d('lockstep_timeout_s', 2.0,
-                                          'wall seconds to wait for cmd_vel in lockstep',
-                                          (0.001, 3600.0)))
-        self.latency_s = float(d('camera_latency_s', 0.0, 'seconds from a frame\'s exposure '
-                                 '(its stamp) to its publication, the world moving on '
-                                 'meanwhile: a real camera\'s delay',
-                                 (0.0, 10.0)))
-        use_egl = bool(d('use_egl', False, 'render with the EGL plugin (GPU) if available'))
-        self.profile = get_profile(str(d(
-            'image_profile', 'clean', 'camera realism of the rendered frames: clean | '
-            'realistic | harsh (sim.image_profiles: noise, blur, JPEG, a lighting change '
-            'between the target capture and homing; noise seeded by seed and frame)')))
+            self.mount_params.configs()['mount'], self._lens(own),
+            width=int(own['camera.width']), height=int(own['camera.height']),
+            hfov_deg=float(own['camera.hfov_deg']))
+        time_constant_s = float(own['base.time_constant_s'])
+        slip_sigma = float(own['base.slip_sigma'])
+        self.start_pose = Pose2D(float(own['start_x']), float(own['start_z']),
+                                 math.radians(float(own['start_phi_deg'])))
+        self.lockstep = bool(own['lockstep'])
+        self.lockstep_timeout_s = float(own['lockstep_timeout_s'])
+        self.latency_s = float(own['camera_latency_s'])
+        use_egl = bool(own['use_egl'])
+        self.profile = get_profile(str(own['image_profile']))
         self.seed = seed
         self.phase = 'homing'  # 'target' from go_to_target until reset_to_start
         if not (self.camera_rate_hz > 0 and math.isfinite(self.camera_rate_hz)):
@@ -152,15 +130,11 @@ class SimNode(Node):
                             f'{"lockstep" if self.lockstep else "real time"}')
 
     @staticmethod
-    def _declare_lens(d) -> Lens:
+    def _lens(own: dict) -> Lens:
         """The simulated lens from ``camera.distortion_model`` and ``camera.d`` (all zero:
         none); a bad model or coefficient count is a ValueError naming them."""
-        model = str(d('camera.distortion_model', '', "the simulated lens: '' (none), "
-                      'plumb_bob, rational_polynomial or equidistant (as camera_info)'))
-        coeffs = [float(v) for v in d('camera.d', [0.0], 'the simulated lens coefficients '
-                                      '(5 plumb_bob, 8 rational_polynomial, 4 equidistant; '
-                                      'all zero: none)')]
-        return Lens.from_camera_info(model, coeffs)
+        return Lens.from_camera_info(str(own['camera.distortion_model']),
+                                     [float(v) for v in own['camera.d']])
 
     # -- stepping ---------------------------------------------------------------------------
     def _advance(self) -> None:
