@@ -70,3 +70,17 @@ def test_descriptions_name_unit_range_and_default():
     d = schema.describe('controller.T1', 40.0)
     assert 'pre-phase' in d and 'unit s' in d and 'range [0, 1000]' in d and 'default 40.0' in d
     assert 'one of pose, paper' in schema.describe('controller.homography_law', 'pose')
+
+
+def test_the_fallback_camera_is_the_simulator_s_rendered_camera():
+    """camera.* is what a node uses until camera_info arrives: the simulator's default
+    camera, principal point as TinyRenderer renders it (cy = H / 2 - 1)."""
+    from twoview_servo_ros.sim.world import CameraSpec, _tiny_renderer_camera
+    cam = _tiny_renderer_camera(CameraSpec())
+    for k in ('alpha_x', 'alpha_y', 'cx', 'cy', 'width', 'height'):
+        want = getattr(cam, k)
+        got = schema.param('model_estimator', f'camera.{k}').default
+        assert got == pytest.approx(want, rel=1e-12), k
+    assert schema.param('model_estimator', 'camera.cy').default == 239.0
+    assert schema.param('switching_controller', 'camera.alpha_x').default == \
+        schema.param('model_estimator', 'camera.alpha_x').default

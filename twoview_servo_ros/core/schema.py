@@ -255,6 +255,12 @@ class Param:
         return list(self.default) if isinstance(self.default, tuple) else self.default
 
 
+# The simulator's default camera: 60 deg over 640 x 480 px (sim.world.CameraSpec). Its
+# renderer, TinyRenderer, samples pixel (i, r) at x = i, y = H - 1 - r: the principal point
+# of the delivered image is (W / 2, H / 2 - 1) = (320, 239) (sim.world._tiny_renderer_model;
+# 239.5 with use_egl). The focal length is the params file's value, which has been the
+# nodes' since the file was written.
+_FOCAL_PX = 554.2562584220407
 _SIM_ESTIMATOR = (SIM, ESTIMATOR)
 _LIM = VelocityLimits()
 _LIMIT_UNITS = {'v_max': 'm/s', 'w_max': 'rad/s', 'a_max': 'm/s^2', 'alpha_max': 'rad/s^2'}
@@ -276,15 +282,17 @@ NODE_PARAMS: tuple[Param, ...] = (
           range=(10.0, 10000.0)),
     # -- the camera: the estimator's fallback until camera/camera_info arrives, the
     #    controller's focal length until then, the simulator's true camera
-    Param('camera.alpha_x', 500.0, 'px', "focal length until camera/camera_info "
-          "arrives: the estimator's fallback intrinsics, the controller's gains",
-          (ESTIMATOR, CONTROLLER), range=(1.0, 1e5)),
-    Param('camera.alpha_y', 500.0, 'px', "vertical focal length, the estimator's "
+    Param('camera.alpha_x', _FOCAL_PX, 'px', "focal length until camera/camera_info "
+          "arrives: the estimator's fallback intrinsics, the controller's gains (default: "
+          "the simulator's camera)", (ESTIMATOR, CONTROLLER), range=(1.0, 1e5)),
+    Param('camera.alpha_y', _FOCAL_PX, 'px', "vertical focal length, the estimator's "
           'fallback until camera/camera_info arrives', (ESTIMATOR,), range=(1.0, 1e5)),
     Param('camera.cx', 320.0, 'px', "principal point x, the estimator's fallback until "
-          'camera/camera_info arrives', (ESTIMATOR,), range=(0.0, 1e5)),
-    Param('camera.cy', 240.0, 'px', "principal point y, the estimator's fallback until "
-          'camera/camera_info arrives', (ESTIMATOR,), range=(0.0, 1e5)),
+          "camera/camera_info arrives (the simulator's: W / 2)", (ESTIMATOR,),
+          range=(0.0, 1e5)),
+    Param('camera.cy', 239.0, 'px', "principal point y, the estimator's fallback until "
+          "camera/camera_info arrives (the simulator's rendered image: H / 2 - 1)",
+          (ESTIMATOR,), range=(0.0, 1e5)),
     Param('camera.width', 640, 'px', "image width: the simulator's images; the estimator's "
           'fallback until camera/camera_info arrives', _SIM_ESTIMATOR, range=(16, 4096)),
     Param('camera.height', 480, 'px', "image height: the simulator's images; the "
