@@ -51,7 +51,7 @@ mutate: $(STAMP)
 	mkdir -p $(OUT)
 	$(PY) -m twoview_servo_ros.devtools.mutate --json $(OUT)/mutate.json
 
-# the README's parameter table and the params file's /** block, from core/schema.py
+# docs/parameters.md (the parameter table) and config/twoview_servo.yaml, from core/schema.py
 docs: $(STAMP)
 	$(PY) -m twoview_servo_ros.devtools.docs
 

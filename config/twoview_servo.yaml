@@ -1,8 +1,8 @@
 # Parameters of the whole pipeline (ROS 2 params file).
 # Load with: ros2 run twoview_servo_ros <node> --ros-args --params-file config/twoview_servo.yaml
 # The non-ROS tools read the same file: twoview-servo synth --params config/twoview_servo.yaml
-# The /** block is written from core/schema.py (python -m twoview_servo_ros.devtools.docs):
-# edit the dataclass default, core/ranges.py or core/schema.py, not these lines.
+# This file is written from core/schema.py (python -m twoview_servo_ros.devtools.docs): edit
+# core/schema.py, the dataclass default or core/ranges.py, not these lines.
 /**:
   ros__parameters:
     controller:
@@ -100,50 +100,81 @@
       sift_contrast_threshold: 0.04  # SIFT's contrast threshold
       track_frames: 3  # frames a detection's matches are carried by optical flow before the next detection (0: detect in every frame)
       track_min_fraction: 0.5  # detect sooner when fewer than this fraction of the detection's matches are still tracked
+    use_egl: false  # (p3dx_sim) render with the EGL plugin (GPU) if available
+    image_profile: clean  # (p3dx_sim) camera realism of the rendered frames (sim.image_profiles: noise, blur, JPEG, a lighting change between the target capture and homing; noise seeded by seed and frame)
+    best_effort_input: false  # (feature_matcher) subscribe camera/image_raw best-effort (to match a best-effort camera driver)
+    image_transport: raw  # (feature_matcher, model_estimator) raw: sensor_msgs/Image on camera/image_raw; compressed: sensor_msgs/CompressedImage (JPEG, PNG) on camera/image_raw/compressed (the matcher's target too, on target/image/compressed); the estimator's debug view takes the matcher's
+    debug_image_max_hz: 5.0  # (model_estimator) Hz: most two_view/debug_image frames per second of image time, drawn only while subscribed (0: never)
+    limits:
+      v_max: 1.2  # (switching_controller) m/s: most commanded speed (core.p3dx.VelocityLimits, applied by p3dx.saturate)
+      w_max: 5.2  # (switching_controller) rad/s: most commanded turn rate (core.p3dx.VelocityLimits, applied by p3dx.saturate)
+      a_max: 0.3  # (switching_controller) m/s^2: most commanded acceleration (core.p3dx.VelocityLimits, applied by p3dx.saturate)
+      alpha_max: 1.0  # (switching_controller) rad/s^2: most commanded angular acceleration (core.p3dx.VelocityLimits, applied by p3dx.saturate)
 
 # Per-node settings (the nodes of twoview_servo_ros.nodes). A node section beats a plain
 # `-p name:=value` on the command line (that is a /** value); override these with
 # `-p p3dx_sim:name:=value`, as `twoview-servo sim` does.
 /p3dx_sim:
   ros__parameters:
-    scene: mixed            # planar | general | mixed
-    seed: 0
-    camera_rate_hz: 10.0
-    physics_hz: 240.0
+    scene: mixed  # the simulated world: planar, general, mixed (procedural textures) or photo (the mixed layout textured with photographs)
+    seed: 0  # seed of the scene (textures and layout), of the wheel slip and of the image noise
+    camera_rate_hz: 10.0  # Hz: frames per simulated second
+    physics_hz: 240.0  # Hz: physics substeps per simulated second
     camera:
-      width: 640
-      height: 480
-      hfov_deg: 60.0          # of the image as delivered (distorted, with a lens)
-      distortion_model: ''    # the simulated lens: '' | plumb_bob | rational_polynomial | equidistant
-      d: [0.0]                # its coefficients (all zero: none)
-    camera_latency_s: 0.0     # s from a frame's exposure to its publication
+      width: 640  # px: image width: the simulator's images; the estimator's fallback until camera/camera_info arrives
+      height: 480  # px: image height: the simulator's images; the estimator's fallback until camera/camera_info arrives
+      hfov_deg: 60.0  # deg: horizontal field of view of the simulated image as delivered (distorted, with a lens)
+      distortion_model: ''  # lens model, as camera_info names it: '' (none), plumb_bob, rational_polynomial or equidistant; the simulator's lens, the estimator's fallback until camera/camera_info arrives (a lens it cannot use: no geometry, named in the diagnostics)
+      d: [0.0]  # lens coefficients (5 plumb_bob, 8 rational_polynomial, 4 equidistant; all zero: none): the simulator's lens, the estimator's fallback
+    camera_latency_s: 0.0  # s: from a frame's exposure (its stamp) to its publication, the world moving on meanwhile: a real camera's delay
     base:
-      time_constant_s: 0.0    # s, first-order lag of the wheels behind cmd_vel
-      slip_sigma: 0.0         # wheel slip: speed factor 1 + N(0, sigma), held 0.5 s
-    start_x: 1.0            # m, paper frame (the paper's real-robot start)
-    start_z: -3.0
-    start_phi_deg: 0.0
-    lockstep: false
-    lockstep_timeout_s: 2.0
+      time_constant_s: 0.0  # s: first-order lag of the wheel speeds behind the commanded ones (0: none)
+      slip_sigma: 0.0  # wheel slip: each wheel speed scaled by 1 + N(0, sigma), redrawn every 0.5 s, seeded by seed (0: none)
+    start_x: 1.0  # m: start pose x, paper frame (the paper's real-robot start)
+    start_z: -3.0  # m: start pose z, paper frame (the target at 0)
+    start_phi_deg: 0.0  # deg: start heading, paper frame
+    lockstep: false  # step only after a cmd_vel answered the last frame (repeatable runs); false: real time
+    lockstep_timeout_s: 2.0  # s: wall time to wait for cmd_vel in lockstep before stepping with the last command
 /feature_matcher:
   ros__parameters:
-    target_image_path: ''   # empty: target/image topic or the capture_target service
+    target_image_path: ''  # target image file (cv2.imread), read once at start; empty: the target/image topic or the capture_target service
 /model_estimator:
   ros__parameters:
-    camera:                 # fallback intrinsics until camera/camera_info arrives
-      alpha_x: 554.2562584220407
-      alpha_y: 554.2562584220407
-      cx: 320.0
-      cy: 239.0
-      width: 640
-      height: 480
-      distortion_model: ''  # fallback lens until camera_info: '' | plumb_bob | ...
-      d: [0.0]
+    camera:
+      alpha_x: 554.2562584220407  # px: focal length until camera/camera_info arrives: the estimator's fallback intrinsics, the controller's gains (default: the simulator's camera)
+      alpha_y: 554.2562584220407  # px: vertical focal length, the estimator's fallback until camera/camera_info arrives
+      cx: 320.0  # px: principal point x, the estimator's fallback until camera/camera_info arrives (the simulator's: W / 2)
+      cy: 239.0  # px: principal point y, the estimator's fallback until camera/camera_info arrives (the simulator's rendered image: H / 2 - 1)
+      width: 640  # px: image width: the simulator's images; the estimator's fallback until camera/camera_info arrives
+      height: 480  # px: image height: the simulator's images; the estimator's fallback until camera/camera_info arrives
+      distortion_model: ''  # lens model, as camera_info names it: '' (none), plumb_bob, rational_polynomial or equidistant; the simulator's lens, the estimator's fallback until camera/camera_info arrives (a lens it cannot use: no geometry, named in the diagnostics)
+      d: [0.0]  # lens coefficients (5 plumb_bob, 8 rational_polynomial, 4 equidistant; all zero: none): the simulator's lens, the estimator's fallback
 /switching_controller:
   ros__parameters:
     camera:
-      alpha_x: 554.2562584220407
-    use_stamped: false
-    autostart: false
-    watchdog_timeout_s: 0.5
-    control_rate_hz: 0.0    # commands between the frames of a slower camera (0: off)
+      alpha_x: 554.2562584220407  # px: focal length until camera/camera_info arrives: the estimator's fallback intrinsics, the controller's gains (default: the simulator's camera)
+    use_stamped: false  # publish cmd_vel as TwistStamped instead of Twist
+    autostart: false  # start servoing without waiting for the start service
+    watchdog_timeout_s: 0.5  # s: node clock without geometry before the robot is stopped (three frame periods where the camera is slower)
+    control_rate_hz: 0.0  # Hz: between the frames of a camera slower than this, commands at this rate (node clock) from the pose predicted with the commands sent (0: answer frames only; not with the lockstep simulator, whose clock stands still between frames)
+/bag_record:
+  ros__parameters:
+    topics: [camera/image_raw, camera/camera_info, cmd_vel, servo/state, two_view/geometry, odom, clock]  # topics to record: name (type from the graph) or name:pkg/msg/Type (subscribed at once)
+    output: ''  # bag directory to create, never overwritten (empty: rosbag2_<UTC time>)
+    storage: mcap  # storage plugin of the bag
+    max_bytes: 0  # bytes: split the bag past this size per file (0: never)
+    max_duration_s: 0.0  # s: split the bag past this duration per file (0: never)
+    discovery_period_s: 0.5  # s: between searches of the graph for topics not yet subscribed
+/bag_play:
+  ros__parameters:
+    bag: ''  # the rosbag2 directory (or one .mcap / .db3 file) to play; required
+    rate: 1.0  # playback speed factor (2: twice as fast)
+    start_offset_s: 0.0  # s: skip this much at the start of the bag
+    delay_s: 0.0  # s: wall time to wait before the first message
+    wait_for_subscribers_s: 0.0  # s: wait up to this long for every played topic to have a subscriber
+    loop: false  # play again at the end
+    clock: false  # publish /clock from the bag's time (the bag's own /clock is then not played)
+    clock_rate_hz: 40.0  # Hz: /clock publication rate while waiting
+    remap: ['']  # topic renames "from:=to" (empty strings are ignored)
+    topics: ['']  # topics to play (empty: all)
+    exit_when_done: true  # shut down after the last message (as ros2 bag play)

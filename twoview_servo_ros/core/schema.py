@@ -21,17 +21,19 @@ it. From the same declarations come:
 
 - :func:`describe` / :func:`description`: the ROS ParameterDescriptor's description
   (``ros2 param describe``);
-- :func:`params_table` is the README's parameter table (the pipeline's);
-- :func:`wildcard_yaml` is the ``/**`` block of ``config/twoview_servo.yaml``.
+- :func:`params_page`: ``docs/parameters.md``, the parameter table;
+- :func:`params_yaml`: the whole package params file, ``config/twoview_servo.yaml``.
 
-``python -m twoview_servo_ros.devtools.docs`` writes the README table and the YAML block
-from here, and ``test/test_schema.py`` checks that the committed files, the dataclasses, the
-ranges and the nodes' declarations agree with this module.
+``python -m twoview_servo_ros.devtools.docs`` (``make docs``) writes both files from here,
+and ``test/test_schema.py`` checks that the committed files, the dataclasses, the ranges and
+the nodes' declarations agree with this module.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, Optional
+
+import yaml
 
 from .estimation import F_METHODS, H_METHODS
 from .p3dx import VelocityLimits
@@ -238,7 +240,8 @@ class Param:
     number, a flag or a name. ``text``: one line, what and why. ``range``: closed
     ``(lo, hi)``, the descriptor's range, so rclpy refuses a value outside it (None: none).
     ``choices``: the values a string takes, refused otherwise at declaration (None: not
-    fixed). ``nodes``: the nodes that declare it.
+    fixed). ``nodes``: the nodes that declare it. ``wildcard``: the package params file
+    holds it in its ``/**`` block, not in the section of each of its nodes (below).
     """
 
     name: str
@@ -248,6 +251,7 @@ class Param:
     nodes: tuple[str, ...]
     range: Optional[tuple[float, float]] = None
     choices: Optional[tuple[str, ...]] = None
+    wildcard: bool = False
 
     @property
     def value(self) -> Any:
@@ -268,7 +272,17 @@ _LIMIT_TEXT = {'v_max': 'speed', 'w_max': 'turn rate', 'a_max': 'acceleration',
                'alpha_max': 'angular acceleration'}
 _LENS_CHOICES = "'' (none), plumb_bob, rational_polynomial or equidistant"
 
-#: every node-level parameter, once
+#: every node-level parameter, once, in the order the params file lists them (a dotted
+#: group, ``camera.*``, together where its first member is).
+#:
+#: Where the package params file holds each: ROS 2 lets a node's own section beat every
+#: ``/**`` value, also a later file's ``/**`` and a plain ``-p name:=value``. The parameters
+#: the file has always held in node sections stay there (the simulator's world, the
+#: estimator's and the controller's fallback camera: override them with ``-p
+#: <node>:name:=value`` or a node section); those it did not hold are ``wildcard``, in its
+#: ``/**`` block, so that a plain ``-p image_transport:=compressed`` or an overlay's ``/**``
+#: ``limits`` still takes effect as it did. The bag tools' are in their sections: their
+#: ``topics`` are two parameters.
 NODE_PARAMS: tuple[Param, ...] = (
     # -- the simulator (p3dx_sim)
     Param('scene', 'mixed', '', 'the simulated world: planar, general, mixed (procedural '
@@ -322,25 +336,26 @@ NODE_PARAMS: tuple[Param, ...] = (
           '(repeatable runs); false: real time', (SIM,)),
     Param('lockstep_timeout_s', 2.0, 's', 'wall time to wait for cmd_vel in lockstep '
           'before stepping with the last command', (SIM,), range=(0.001, 3600.0)),
-    Param('use_egl', False, '', 'render with the EGL plugin (GPU) if available', (SIM,)),
+    Param('use_egl', False, '', 'render with the EGL plugin (GPU) if available', (SIM,),
+          wildcard=True),
     Param('image_profile', 'clean', '', 'camera realism of the rendered frames '
           '(sim.image_profiles: noise, blur, JPEG, a lighting change between the target '
           'capture and homing; noise seeded by seed and frame)', (SIM,),
-          choices=('clean', 'realistic', 'harsh')),
+          choices=('clean', 'realistic', 'harsh'), wildcard=True),
     # -- the matcher (feature_matcher)
     Param('target_image_path', '', '', 'target image file (cv2.imread), read once at start; '
           'empty: the target/image topic or the capture_target service', (MATCHER,)),
     Param('best_effort_input', False, '', 'subscribe camera/image_raw best-effort (to match '
-          'a best-effort camera driver)', (MATCHER,)),
+          'a best-effort camera driver)', (MATCHER,), wildcard=True),
     Param('image_transport', 'raw', '', 'raw: sensor_msgs/Image on camera/image_raw; '
           'compressed: sensor_msgs/CompressedImage (JPEG, PNG) on camera/image_raw/'
           "compressed (the matcher's target too, on target/image/compressed); the "
           "estimator's debug view takes the matcher's", (MATCHER, ESTIMATOR),
-          choices=('raw', 'compressed')),
+          choices=('raw', 'compressed'), wildcard=True),
     # -- the estimator (model_estimator)
     Param('debug_image_max_hz', 5.0, 'Hz', 'most two_view/debug_image frames per second of '
           'image time, drawn only while subscribed (0: never)', (ESTIMATOR,),
-          range=(0.0, 1000.0)),
+          range=(0.0, 1000.0), wildcard=True),
     # -- the controller (switching_controller)
     Param('use_stamped', False, '', 'publish cmd_vel as TwistStamped instead of Twist',
           (CONTROLLER,)),
@@ -355,7 +370,7 @@ NODE_PARAMS: tuple[Param, ...] = (
           'between frames)', (CONTROLLER,), range=(0.0, 100.0)),
     *(Param(f'limits.{k}', float(getattr(_LIM, k)), _LIMIT_UNITS[k],
             f'most commanded {_LIMIT_TEXT[k]} (core.p3dx.VelocityLimits, applied by '
-            'p3dx.saturate)', (CONTROLLER,), range=(1e-3, 100.0))
+            'p3dx.saturate)', (CONTROLLER,), range=(1e-3, 100.0), wildcard=True)
       for k in ('v_max', 'w_max', 'a_max', 'alpha_max')),
     # -- the recorder (bag_record)
     Param('topics', ('camera/image_raw', 'camera/camera_info', 'cmd_vel', 'servo/state',
@@ -424,7 +439,7 @@ def pipeline_params() -> list[Param]:
         d = DOCS[name]
         out.append(Param(name, tuple(default) if isinstance(default, list) else default,
                          d.unit, d.text, tuple(n for n, s in NODES.items() if section in s),
-                         RANGES.get(name), d.choices))
+                         RANGES.get(name), d.choices, wildcard=True))
     return out
 
 
@@ -482,7 +497,12 @@ def yaml_value(v: Any) -> str:
         return text
     if isinstance(v, (list, tuple)):
         return '[' + ', '.join(yaml_value(x) for x in v) + ']'
-    return str(v) if v != '' else "''"
+    text = str(v)
+    try:
+        plain = yaml.safe_load(f'[{text}]') == [v]  # a flow item too (a list's element)
+    except yaml.YAMLError:
+        plain = False
+    return text if plain and text else "'" + text.replace("'", "''") + "'"
 
 
 def _defaults() -> dict[str, Any]:
@@ -491,42 +511,125 @@ def _defaults() -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------------------------
-# The README's table and the params file's /** block
+# The parameter table (docs/parameters.md)
+
+PAGE_HEADER = """\
+# Parameters
+
+Every parameter of every node of the package: its default, unit, range or choices and
+meaning. Written from `core/schema.py` by `make docs` (`python -m
+twoview_servo_ros.devtools.docs`), as are `config/twoview_servo.yaml` (the package's
+params file, every value below) and the descriptions `ros2 param describe` shows: edit the
+schema, a config dataclass's default or `core/ranges.py`, not this page.
+
+The column *params file* says where `config/twoview_servo.yaml` holds each value: `/**`,
+the block every node reads (each takes what it declares: the pipeline's sections
+`controller`, `policy`, `estimator`, `matcher`, `mount`, and some of the nodes' own), or
+`node`, the section of each node that declares it (`/p3dx_sim`, ...; a parameter of two
+nodes in both, with the same value). ROS 2 lets a node's section beat every `/**` value,
+a plain `-p name:=value` on the command line included: override those with `-p
+<node>:name:=value` or a node section of your own file. rclpy's `use_sim_time` and
+`start_type_description_service` are on every node and not in the file. Bounds are
+closed; a value outside them, of the wrong type or under a misspelled name is refused,
+naming it.
+"""
+
+
+def _cell(text: str) -> str:
+    return text.replace('|', '\\|')
 
 
 def params_table() -> str:
-    """The README's parameter table (markdown), one row per pipeline parameter."""
-    rows = ['| parameter | default | unit | range or choices | meaning |',
-            '|---|---|---|---|---|']
-    for name, default in _defaults().items():
-        d = DOCS[name]
-        span = range_text(name) or (', '.join(f'`{c}`' for c in d.choices) if d.choices
-                                    else '')
-        rows.append(f'| `{name}` | `{yaml_value(default)}` | {d.unit} | {span} | '
-                    f'{d.text} |')
+    """The parameter table (markdown), one row per declaration: the pipeline's, then the
+    nodes' own."""
+    rows = ['| parameter | nodes | params file | default | unit | range or choices | meaning |',
+            '|---|---|---|---|---|---|---|']
+    for p in all_params():
+        span = _range_of(p.range) or (', '.join(f'`{c}`' if c else "`''`"
+                                                for c in p.choices) if p.choices else '')
+        nodes = ', '.join(f'`{n}`' for n in p.nodes)
+        where = '`/**`' if p.wildcard else 'node'
+        rows.append(f'| `{p.name}` | {nodes} | {where} | `{_cell(yaml_value(p.default))}` | '
+                    f'{p.unit} | {span} | {_cell(p.text)} |')
     return '\n'.join(rows) + '\n'
 
+
+def params_page() -> str:
+    """``docs/parameters.md``: a heading, where each parameter lives, and the table."""
+    return PAGE_HEADER + '\n' + params_table()
+
+
+# ----------------------------------------------------------------------------------------------
+# The package params file (config/twoview_servo.yaml)
 
 YAML_HEADER = """\
 # Parameters of the whole pipeline (ROS 2 params file).
 # Load with: ros2 run twoview_servo_ros <node> --ros-args --params-file config/twoview_servo.yaml
 # The non-ROS tools read the same file: twoview-servo synth --params config/twoview_servo.yaml
-# The /** block is written from core/schema.py (python -m twoview_servo_ros.devtools.docs):
-# edit the dataclass default, core/ranges.py or core/schema.py, not these lines.
+# This file is written from core/schema.py (python -m twoview_servo_ros.devtools.docs): edit
+# core/schema.py, the dataclass default or core/ranges.py, not these lines.
+"""
+
+NODE_SECTIONS_HEADER = """\
+# Per-node settings (the nodes of twoview_servo_ros.nodes). A node section beats a plain
+# `-p name:=value` on the command line (that is a /** value); override these with
+# `-p p3dx_sim:name:=value`, as `twoview-servo sim` does.
 """
 
 
+def _comment(p: Param, name_nodes: bool = False) -> str:
+    """A value's comment: its unit and meaning; ``name_nodes``: its nodes first (a node's
+    own parameter in the ``/**`` block)."""
+    note = f'{p.unit}: {p.text}' if p.unit else p.text
+    return f"({', '.join(p.nodes)}) {note}" if name_nodes else note
+
+
+def _yaml_block(params: list[Param], indent: int, name_nodes: bool = False) -> list[str]:
+    """``params`` nested by their dotted names, a group where its first member is, each
+    value with its unit and meaning as a comment (see :func:`_comment`)."""
+    tree: dict[str, Any] = {}
+    for p in params:
+        *heads, last = p.name.split('.')
+        d = tree
+        for h in heads:
+            d = d.setdefault(h, {})
+        d[last] = p
+
+    def walk(d: dict, depth: int) -> list[str]:
+        pad = ' ' * (indent + 2 * depth)
+        out = []
+        for key, v in d.items():
+            if isinstance(v, dict):
+                out.append(f'{pad}{key}:')
+                out.extend(walk(v, depth + 1))
+            else:
+                out.append(f'{pad}{key}: {yaml_value(v.default)}  # '
+                           f'{_comment(v, name_nodes)}')
+        return out
+
+    return walk(tree, 0)
+
+
 def wildcard_yaml() -> str:
-    """The header and the ``/**`` block of the package's params file, every parameter with
-    its unit and meaning as a comment."""
+    """The header and the ``/**`` block of the package's params file: every pipeline
+    parameter, then the nodes' own that are :attr:`Param.wildcard`, each with its unit and
+    meaning as a comment."""
     out = [YAML_HEADER.rstrip('\n'), '/**:', '  ros__parameters:']
-    section = ''
-    for name, default in _defaults().items():
-        sec, key = name.split('.', 1)
-        if sec != section:
-            out.append(f'    {sec}:')
-            section = sec
-        d = DOCS[name]
-        note = f'{d.unit}: {d.text}' if d.unit else d.text
-        out.append(f'      {key}: {yaml_value(default)}  # {note}')
+    out.extend(_yaml_block(pipeline_params(), 4))
+    out.extend(_yaml_block([p for p in NODE_PARAMS if p.wildcard], 4, name_nodes=True))
     return '\n'.join(out) + '\n'
+
+
+def node_yaml(node: str) -> str:
+    """``node``'s section of the package's params file: its own parameters that are not
+    :attr:`Param.wildcard` (one of several nodes is in the section of each)."""
+    return '\n'.join([f'/{node}:', '  ros__parameters:']
+                     + _yaml_block([p for p in node_params(node) if not p.wildcard], 4)
+                     ) + '\n'
+
+
+def params_yaml() -> str:
+    """The whole package params file: the ``/**`` block, then each node's section."""
+    return (wildcard_yaml() + '\n' + NODE_SECTIONS_HEADER
+            + ''.join(node_yaml(n) for n in NODES
+                      if any(not p.wildcard for p in node_params(n))))
