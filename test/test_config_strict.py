@@ -39,6 +39,14 @@ BAD = {  # file text -> (the bad name, the nearest valid one)
                       'matcher.n_features', 'integer'),
     'int_array': ('/**:\n  ros__parameters:\n    policy:\n      schedule_s: [10, 20]\n',
                   'policy.schedule_s', 'double_array'),
+    # the nodes' own parameters, in /** and in their sections (the bag tools' too)
+    'wildcard_node_key': ('/**:\n  ros__parameters:\n    image_transprot: compressed\n',
+                          "'image_transprot'", "'image_transport'"),
+    'bag_node_key': ('/bag_play:\n  ros__parameters:\n    rat: 2.0\n', "'rat'", "'rate'"),
+    'int_for_float_node': ('/p3dx_sim:\n  ros__parameters:\n    camera_rate_hz: 10\n',
+                           'camera_rate_hz', '10.0'),
+    'string_for_array': ('/bag_record:\n  ros__parameters:\n    topics: cmd_vel\n',
+                         'topics', 'string_array'),
 }
 
 
@@ -124,32 +132,52 @@ def test_a_node_refuses_to_start_and_its_log_names_the_parameter(case, tmp_path,
         assert nearest.strip("'") in log, log
 
 
-def node_classes():
+def node_makers(tmp_path) -> dict:
+    """node name -> (class, overrides): every node of the package. The player needs a bag
+    (and waits, so that it does not shut the context down when done); the recorder a place
+    to write (by default it writes into the working directory)."""
+    from rclpy.parameter import Parameter
+
+    from twoview_servo_ros.nodes.bag_play_node import BagPlayNode
+    from twoview_servo_ros.nodes.bag_record_node import BagRecordNode
     from twoview_servo_ros.nodes.controller_node import ControllerNode
     from twoview_servo_ros.nodes.estimator_node import EstimatorNode
     from twoview_servo_ros.nodes.matcher_node import MatcherNode
     from twoview_servo_ros.nodes.sim_node import SimNode
-    return {'feature_matcher': MatcherNode, 'model_estimator': EstimatorNode,
-            'switching_controller': ControllerNode, 'p3dx_sim': SimNode}
+    from twoview_servo_ros.wire.bag import BagWriter, qos_profile_yaml
+    from twoview_servo_ros.wire.bag import messages as M
+    bag = tmp_path / 'play'
+    with BagWriter(bag) as w:
+        w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist', qos_profile_yaml())
+        w.write('/cmd_vel', 1_000_000, M.twist_to_msg(0.0, 0.0))
+    return {'feature_matcher': (MatcherNode, []), 'model_estimator': (EstimatorNode, []),
+            'switching_controller': (ControllerNode, []), 'p3dx_sim': (SimNode, []),
+            'bag_record': (BagRecordNode, [Parameter('output', value=str(tmp_path / 'rec'))]),
+            'bag_play': (BagPlayNode, [Parameter('bag', value=str(bag)),
+                                       Parameter('delay_s', value=60.0)])}
 
 
-def test_the_schema_agrees_with_what_the_nodes_declare(ros_context):
+def test_the_schema_agrees_with_what_the_nodes_declare(ros_context, tmp_path):
     ctx = ros_context(SCHEMA_DOMAIN_ID)
     from rclpy.parameter import Parameter
     kinds = {Parameter.Type.BOOL: 'bool', Parameter.Type.INTEGER: 'integer',
              Parameter.Type.DOUBLE: 'double', Parameter.Type.STRING: 'string',
              Parameter.Type.DOUBLE_ARRAY: 'double_array',
              Parameter.Type.STRING_ARRAY: 'string_array'}
-    for name, cls in node_classes().items():
-        node = cls(context=ctx)
+    makers = node_makers(tmp_path)
+    assert set(makers) == set(core_schema.NODES)
+    for name, (cls, overrides) in makers.items():
+        node = cls(context=ctx, parameter_overrides=overrides)
+        given = {p.name for p in overrides}
         try:
             declared = {n: p for n, p in node._parameters.items()}
             schema = params.node_defaults(name)
             assert set(declared) == set(schema), name
             ranges = params.node_ranges(name)
+            own = {p.name: p for p in core_schema.node_params(name)}
             for n, p in declared.items():
                 assert kinds[p.type_] == params.ros_type(schema[n]), (name, n)
-                if n not in ('start_type_description_service',):
+                if n not in ('start_type_description_service',) and n not in given:
                     assert p.value == schema[n] or list(p.value) == list(schema[n]), (name, n)
                 d = node.describe_parameter(n)
                 rng = d.floating_point_range or d.integer_range
@@ -157,10 +185,33 @@ def test_the_schema_agrees_with_what_the_nodes_declare(ros_context):
                 got = (rng[0].from_value, rng[0].to_value) if rng else None
                 assert got == (tuple(float(v) if kinds[p.type_] == 'double' else v
                                      for v in want) if want else None), (name, n, got, want)
-                if n in core_schema.DOCS:  # what `ros2 param describe` says: the schema's
+                # what `ros2 param describe` says: the schema's
+                if n in core_schema.DOCS:
                     assert d.description == core_schema.describe(n, schema[n]), (name, n)
+                elif n in own:
+                    assert d.description == core_schema.description(own[n]), (name, n)
         finally:
             node.destroy_node()
+
+
+@pytest.mark.parametrize('node,name,value,words', [
+    ('feature_matcher', 'image_transport', 'jpeg', ("'raw'", "'compressed'")),
+    ('model_estimator', 'image_transport', 'jpeg', ("'raw'",)),
+    ('bag_record', 'storage', 'zip', ("'mcap'", "'sqlite3'")),
+    ('model_estimator', 'debug_image_max_hz', -1.0, ()),
+    ('feature_matcher', 'best_effort_input', 'yes', ()),
+    ('switching_controller', 'limits.v_max', 0.0, ()),
+])
+def test_a_node_refuses_a_bad_value_of_its_own_by_name(node, name, value, words, ros_context,
+                                                       tmp_path):
+    """Outside its choices, out of range or of the wrong type: the node does not start,
+    and the reason names the parameter (run_node logs it and exits 2)."""
+    from rclpy.parameter import Parameter
+    ctx = ros_context(SCHEMA_DOMAIN_ID)
+    cls, overrides = node_makers(tmp_path)[node]
+    with pytest.raises(params.ParamsError, match=name.replace('.', r'\.')) as err:
+        cls(context=ctx, parameter_overrides=overrides + [Parameter(name, value=value)])
+    assert all(w in str(err.value) for w in words), str(err.value)
 
 
 def test_sim_gives_the_nodes_the_defaults_then_the_overlay(tmp_path):

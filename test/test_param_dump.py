@@ -1,11 +1,15 @@
 """Dump and reload: what ``ros2 param dump`` does, through rclpy's parameter services.
 
-For each of the four nodes: list_parameters and get_parameters (the services ros2param
+For each of the six nodes: list_parameters and get_parameters (the services ros2param
 calls) return every declared parameter, also with the empty array ``policy.schedule_s``
 among them; the dump, written as ros2param writes it (dotted names nested, under
 ``/<node>: ros__parameters``), passes the strict loader and, given back with
 ``--params-file``, gives a fresh node the same values.
+
+And the package params file, as rcl reads it, gives each node exactly the defaults it
+declares (those of core/schema.py): the file changes no value.
 """
+import shutil
 import time
 
 import pytest
@@ -17,7 +21,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 
-from twoview_servo_ros.core import params
+from twoview_servo_ros.core import params, schema
 from twoview_servo_ros.nodes.common import unknown_overrides
 from twoview_servo_ros.nodes.controller_node import ControllerNode
 from twoview_servo_ros.nodes.estimator_node import EstimatorNode
@@ -31,10 +35,21 @@ def _sim_node(**kw):
     return SimNode(**kw)
 
 
+def _record_node(**kw):
+    from twoview_servo_ros.nodes.bag_record_node import BagRecordNode
+    return BagRecordNode(**kw)
+
+
+def _play_node(**kw):
+    from twoview_servo_ros.nodes.bag_play_node import BagPlayNode
+    return BagPlayNode(**kw)
+
+
 # node name -> (constructor, overrides that differ from the defaults)
 NODES = {
     'feature_matcher': (MatcherNode, [Parameter('matcher.ratio', value=0.7),
-                                      Parameter('matcher.n_features', value=800)]),
+                                      Parameter('matcher.n_features', value=800),
+                                      Parameter('image_transport', value='compressed')]),
     'model_estimator': (EstimatorNode, [Parameter('estimator.h_threshold_px', value=2.0),
                                         Parameter('camera.cx', value=321.5)]),
     'switching_controller': (ControllerNode, [Parameter('controller.k_c', value=0.3),
@@ -42,7 +57,29 @@ NODES = {
     'p3dx_sim': (_sim_node, [Parameter('start_z', value=-4.0),
                              Parameter('camera.width', value=320),
                              Parameter('camera.height', value=240)]),
+    'bag_record': (_record_node, [Parameter('storage', value='sqlite3'),
+                                  Parameter('topics', value=['cmd_vel', 'odom'])]),
+    'bag_play': (_play_node, [Parameter('rate', value=2.0),
+                              Parameter('remap', value=['cmd_vel:=other'])]),
 }
+
+
+def needed(node_name: str, tmp_path) -> list:
+    """What a bag tool needs to start: the recorder a directory to write (by default it
+    writes into the working directory), the player a bag (and a wait before playing it,
+    so that it does not shut the context down while it is being dumped)."""
+    if node_name == 'bag_record':
+        return [Parameter('output', value=str(tmp_path / 'rec'))]
+    if node_name == 'bag_play':
+        from twoview_servo_ros.wire.bag import BagWriter, qos_profile_yaml
+        from twoview_servo_ros.wire.bag import messages as M
+        bag = tmp_path / 'play'
+        if not bag.exists():
+            with BagWriter(bag) as w:
+                w.add_topic('/cmd_vel', 'geometry_msgs/msg/Twist', qos_profile_yaml())
+                w.write('/cmd_vel', 1_000_000, M.twist_to_msg(0.0, 0.0))
+        return [Parameter('bag', value=str(bag)), Parameter('delay_s', value=60.0)]
+    return []
 
 
 def new_context(args=None) -> Context:
@@ -106,6 +143,7 @@ def values(node) -> dict:
 @pytest.mark.parametrize('node_name', list(NODES))
 def test_dump_returns_every_parameter_and_reloads_to_the_same_values(node_name, tmp_path):
     make, overrides = NODES[node_name]
+    overrides = overrides + needed(node_name, tmp_path)
     ctx = new_context()
     try:
         node = make(context=ctx, parameter_overrides=overrides)
@@ -123,6 +161,8 @@ def test_dump_returns_every_parameter_and_reloads_to_the_same_values(node_name, 
     path = tmp_path / f'{node_name}.yaml'
     path.write_text(yaml.safe_dump(doc, default_flow_style=False))
     params.read_params_document(path)  # the strict loader takes a dump as it is
+    if node_name == 'bag_record':  # a bag is never overwritten: the reload writes anew
+        shutil.rmtree(tmp_path / 'rec')
 
     ctx = new_context(['--ros-args', '--params-file', str(path)])
     try:
@@ -155,3 +195,36 @@ def test_a_nonempty_schedule_survives_the_round_trip(tmp_path):
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize('node_name', list(NODES))
+def test_the_package_params_file_gives_each_node_the_schema_s_defaults(node_name, tmp_path):
+    """Started with ``--params-file config/twoview_servo.yaml`` (rcl's reading, not the
+    strict loader's), a node has the values it has without the file, and those are the
+    schema's defaults, of the same types: the generated file changes nothing."""
+    make, _ = NODES[node_name]
+    given = needed(node_name, tmp_path)
+    got = {}
+    for args in (None, ['--ros-args', '--params-file', str(params.default_params_path())]):
+        ctx = new_context(args)
+        try:
+            node = make(context=ctx, parameter_overrides=given)
+            got[args is None] = values(node), {n: p.type_ for n, p in node._parameters.items()}
+            assert unknown_overrides(node) == []
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=ctx)
+        if node_name == 'bag_record':
+            shutil.rmtree(tmp_path / 'rec')
+    assert got[False] == got[True]
+    vals, types = got[False]
+    want = params.node_defaults(node_name)
+    assert set(vals) == set(want)
+    skip = {p.name for p in given}
+    for name, value in want.items():
+        if name not in skip:
+            assert vals[name] == value, (node_name, name)
+            assert types[name].name.lower() == params.ros_type(value), (node_name, name)
+    assert len(schema.node_params(node_name)) + sum(
+        len(params.field_defaults(s)) for s in schema.NODES[node_name]) \
+        + len(schema.ROS_AUTOMATIC) == len(vals)
