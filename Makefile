@@ -54,6 +54,7 @@ mutate: $(STAMP)
 # the README's parameter table and the params file's /** block, from core/schema.py
 docs: $(STAMP)
 	$(PY) -m twoview_servo_ros.devtools.docs
+	$(PY) -m twoview_servo_ros.devtools.results
 
 test: $(STAMP)
 	$(PY) -m pytest -q test
