@@ -51,7 +51,7 @@ def test_epipoles_match_estimated_F(pose, seed):
 @settings(max_examples=40, deadline=None)
 @given(pose=poses, seed=st.integers(0, 10_000), d=st.floats(4.0, 15.0))
 def test_homography_direction_and_elements(pose, seed, d):
-    """p_current ~ H p_target in centred pixels, h22 = 1, matches eq. 9 (DESIGN.md probe)."""
+    """p_current ~ H p_target in centred pixels, h22 = 1, matches eq. 9 (docs/design.md)."""
     rng = np.random.default_rng(seed)
     P = _plane(rng, d=d)
     tgt, vt = CAM.project(P, Pose2D(0, 0, 0))
@@ -115,7 +115,7 @@ def test_table1_derivatives_match_finite_differences(pose, v, w, d):
 
 
 def test_signs_of_rho_and_plane_gain():
-    """rho < 0 while the target is ahead; d_pi / n_z < 0 for a plane ahead (DESIGN.md)."""
+    """rho < 0 while the target is ahead; d_pi / n_z < 0 for a plane ahead (docs/design.md)."""
     pose = Pose2D(-2.0, -10.0, math.radians(-20))
     psi = psi_principal(pose.x, pose.z)
     assert pose.z / math.cos(psi) < 0

@@ -2,7 +2,7 @@
 
 Coordinates handed to :func:`estimate` are pixels; they are centred at the principal point
 once here, so every F, H and epipole downstream is in centred pixels (as in the control law).
-Conventions: ``p_current^T F p_target = 0`` and ``p_current ~ H p_target`` (DESIGN.md).
+Conventions: ``p_current^T F p_target = 0`` and ``p_current ~ H p_target`` (docs/design.md).
 """
 from __future__ import annotations
 
