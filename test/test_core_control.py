@@ -481,7 +481,7 @@ def test_plane_scale_learns_only_from_a_plane_facing_the_target_camera(monkeypat
 
     The epipoles' heading would make the turned plane's position exact; its frames are kept
     out all the same, because on rendered images a large tilt is also how an H that fits no
-    single plane shows (README, Results: the rendered general sweep with ``scale_online``).
+    single plane shows (docs/limitations.md: the verdict trusts the plane distance).
     """
     import dataclasses
 

@@ -139,7 +139,7 @@ def test_a_plane_distance_configured_too_short_is_replaced_by_the_learnt_one():
 
 @pytest.mark.parametrize('start', [(-2, -10, -20), (-8, -20, -10), (5, -15, 5)])
 def test_a_plane_distance_set_at_half_the_truth_still_homes_and_says_so(start):
-    """The plane-distance table of the README at x0.5, sigma = 1 px: with the prior's units
+    """The plane distance set at half the truth, sigma = 1 px: with the prior's units
     the end phase ran at half speed and all three runs timed out (3.0-3.7 cm off, the verdict
     silent). With the learnt distance in use they converge, within 5 cm / 1 deg."""
     import dataclasses

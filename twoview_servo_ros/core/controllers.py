@@ -51,13 +51,13 @@ NO_MODEL = -1
 # hundreds.
 FOCAL_LATCH_EVIDENCE = 10.0
 # A frame is focal evidence when its plane's n_x puts at most these shares of its h31 and of
-# its 1 - h11^2 (core.models.plane_tilt). Chosen on logged runs (README, Limitations): in the
+# its 1 - h11^2 (core.models.plane_tilt). Chosen on logged runs (docs/limitations.md): in the
 # rendered general scene, where eq. 9 alone read a correct focal length 8-28 % off, they keep
 # it within 5 % (one run 14 %), and they keep x0.8-x1.2 in the synthetic mixed scene.
 FOCAL_MAX_TILT = (0.1, 0.2)
 # The plane-distance estimate (``scale_band``, ``scale_online``) reads H's position as eq. 9
 # does, so it takes the same frames as evidence: in the rendered general scene the rest left
-# runs parked 2-3 cm off and timing out (README, Results).
+# runs parked 2-3 cm off and timing out (docs/limitations.md).
 SCALE_MAX_TILT = FOCAL_MAX_TILT
 # The re-approach (PoseHomographyController._update_via): the back-off ends within this
 # fraction of its distance from the point behind the goal (the rest of the way the law would
@@ -673,7 +673,7 @@ class PoseHomographyController(HomographyController):
         Nearer is the side on which the learnt distance cost runs: in the rendered general
         scene it learns the nearest objects, short of the configured distance, and the slower
         end phase left runs parked beside the goal. ``scale_online`` uses the estimate on both
-        sides from the start. The figures: README, Results (the plane-distance rows).
+        sides from the start. Why: docs/limitations.md (the verdict trusts the plane distance).
         """
         if not self._scale_latched and (
                 abs(est.d_over_nz) > (1.0 + self.cfg.scale_band) * abs(self.cfg.d_over_nz)):
@@ -695,7 +695,7 @@ class PoseHomographyController(HomographyController):
           the observer; weight ``e0^2 / (e^2 + e0^2)`` with ``e0`` the fade distance
           (:attr:`fade_m`).
         Both sources are better conditioned than ``h31`` where they are used, so the lateral
-        position inherits a smaller heading error (README, Results: the synthetic sweep).
+        position inherits a smaller heading error (docs/results.md: the synthetic sweep).
 
         Returns the CAMERA's pose in the target camera's frame (metres of the distance in
         use): the distances above are the camera's from the target camera, and the
@@ -734,7 +734,7 @@ class PoseHomographyController(HomographyController):
         ``phi != 0`` (:func:`core.models.focal_evidence`), and the approach turns the robot
         through tens of degrees. Eq. 9 is a plane facing the target camera (``n_x = 0``);
         the H of a scene without one fits whichever surface the view holds, at an angle, and
-        read as eq. 9 it put a correct focal length 16-20 % long (README, Limitations). So
+        read as eq. 9 it put a correct focal length 16-20 % long (docs/limitations.md). So
         where F gives the epipole, a frame whose plane is seen turned away
         (:func:`core.models.plane_tilt`, beyond ``FOCAL_MAX_TILT``) is no evidence, nor one
         where the views cannot tell. A planar scene's F is degenerate: there H is the scene.
@@ -755,7 +755,7 @@ class PoseHomographyController(HomographyController):
         short then looks a little long: the harmless side), a longer one only once it is more
         than ``focal_band`` long, and from then on (latched). ``focal_band: 0`` always uses the
         estimate. An estimate in use is shortened by up to ``focal_margin``
-        (:attr:`law_alpha`). The figures behind these choices are in the README's Results.
+        (:attr:`law_alpha`). The reasons behind these choices: docs/limitations.md.
         """
         if not self.cfg.focal_online:
             return
@@ -791,8 +791,8 @@ class PoseHomographyController(HomographyController):
         it was in true metres (relative to the prior, the zone halved at half the truth, and
         runs parked with the heading off). A learnt distance nearer than configured
         (``scale_online``) leaves the zone at the configured scene's: relative to it the zone
-        shrank, and runs parked beside the goal with the heading off too (README,
-        Limitations: near the goal; Results: the plane-distance rows).
+        shrank, and runs parked beside the goal with the heading off too
+        (docs/limitations.md: near the goal).
         """
         return self.cfg.pose_e0 * max(abs(self.cfg.d_over_nz), abs(self.d))
 
@@ -817,7 +817,7 @@ class PoseHomographyController(HomographyController):
         estimate that says the calibration is off is used, so its noise lands on the unstable
         side half the time; the margin keeps it on the stable side. The configured value, or
         an estimate that agrees with it, is used as it is: a shortened correct focal length
-        slows the end phase and leaves lateral residuals of a few cm (README, Results).
+        slows the end phase and leaves lateral residuals of a few cm.
         """
         s = self.focal_scale
         return self.alpha * s * (1.0 - min(self.cfg.focal_margin, abs(s - 1.0)))

@@ -37,7 +37,7 @@ SUPPORT_SMOOTH_S = 1.0
 # once the law itself has parked the robot: the posture law cannot remove a lateral residual
 # near the goal (it fades the goal's bearing out within a fraction pose_e0 of the plane
 # distance), and the rendered world's pose from H reads such a residual about 1 cm long
-# (README, Limitations), so runs parked 1.5-3 cm beside the goal timed out under the two
+# (docs/limitations.md), so runs parked 1.5-3 cm beside the goal timed out under the two
 # tiers of half the tolerances and less.
 VERDICT_TIERS = ((0.25, 1.0, False), (0.5, 5.0, False), (1.0, 5.0, True))
 # At rest: the mean command of the last REST_S seconds would move the robot by less than

@@ -300,7 +300,7 @@ def strong_front(configs: Mapping[str, Any], camera: PinholeCamera, limits: Velo
     ``findHomography(USAC_MAGSAC)``.
 
     The detector is ours (``matcher.detector``: SIFT by default, ORB when the params file says
-    so). The far views of the rendered world need SIFT's scale range (README, "Far starts"),
+    so). The far views of the rendered world need SIFT's scale range (docs/scenes.md),
     so a user would pick it for either pipeline, and the comparison is of the matching and
     estimation around it. Else OpenCV's defaults, except ``nfeatures``, set to ours
     (``matcher.n_features``) so both spend the same keypoint budget; the norm is Hamming for

@@ -9,5 +9,5 @@ image_profile: clean
 # The servo's timing for 0.75 Hz: T2 = 120 s is 90 frames for the whole motion (80 s were
 # 60), slower trajectories between frames 1.3 s apart; 180 s (1.5 T2) to finish. Measured,
 # 20 random starts: seed 1, 17 home (13 with the defaults' 40 / 80 / 120 s), none lost the
-# target; seed 5 (not used to choose it), 13 home (README, Limitations).
+# target; seed 5 (not used to choose it), 13 home (docs/results.md).
 servo: {T1: 60.0, T2: 120.0, duration_s: 180.0}
