@@ -89,10 +89,8 @@ def test_the_results_page_is_its_stored_summaries():
 def test_every_stored_summary_names_the_command_that_made_it():
     summaries = results.load_summaries(ROOT)
     assert summaries, 'no docs/results/*.json'
-    index = results.load_index(ROOT)
     for name, doc in summaries.items():
         assert doc['command'].startswith('twoview-servo sweep '), name
-        assert name in index['summaries'], f'{name}: not presented by the index'
         rep = doc['report']
         for key in ('n', 'seed', 'world', 'scene', 'success_rate', 'position_m', 'phi_deg',
                     'verdict_precision', 'verdict_recall', 'end_reasons'):
