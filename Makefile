@@ -54,6 +54,7 @@ mutate: $(STAMP)
 # docs/parameters.md (the parameter table) and config/twoview_servo.yaml, from core/schema.py
 docs: $(STAMP)
 	$(PY) -m twoview_servo_ros.devtools.docs
+	$(PY) -m twoview_servo_ros.devtools.results
 
 test: $(STAMP)
 	$(PY) -m pytest -q test
