@@ -6,8 +6,9 @@ Markers, written on the tests themselves (``@pytest.mark.slow`` on a test, or a 
 - ``ros``: starts DDS participants (an rclpy Context in the process, or node processes);
 - ``sim``: renders with PyBullet or runs the simulator loop;
 - ``slow``: a closed loop or a property sweep that takes many seconds;
-- ``fast``: none of these, given here to every other test (never written on a test): the core
-  and unit tests. ``make test-fast`` runs ``-m fast``; ``make test`` runs everything.
+- ``fast``: none of these, given here to every other test (written on a test, it changes
+  nothing; written beside one of the others, collection fails): the core and unit tests.
+  ``make test-fast`` runs ``-m fast``; ``make test`` runs everything.
 
 Fixtures: ``child_env(domain_id)`` (the environment of a node process: localhost discovery,
 the domain, this tree first on PYTHONPATH) and ``ros_context(domain_id, args=None)`` (a
@@ -91,10 +92,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if unknown:
             errors.append(f'{item.nodeid}: unknown marker {", ".join(unknown)} (the '
                           f'markers: {", ".join(sorted(MARKERS))})')
-        if item.get_closest_marker('fast') is not None:
-            errors.append(f'{item.nodeid}: fast is given to the tests marked none of '
-                          f'{", ".join(KINDS)}; do not write it on a test')
-        if not any(item.get_closest_marker(m) for m in KINDS):
+        kinds = [m for m in KINDS if item.get_closest_marker(m) is not None]
+        if kinds and item.get_closest_marker('fast') is not None:
+            errors.append(f'{item.nodeid}: marked fast and {", ".join(kinds)}; fast is '
+                          f'what is marked none of {", ".join(KINDS)}')
+        if not kinds:
             item.add_marker(pytest.mark.fast)
     if errors:
         raise pytest.UsageError('\n'.join(errors))

@@ -37,9 +37,11 @@ def test_the_table_and_the_parameter_schema_know_the_same_nodes():
 # ----------------------------------------------------------------------------------------------
 # Entry points: a module moved or renamed must leave every way in working
 
-#: the files that name the package's modules and executables to users and tools
+#: the files that name the package's modules and executables to users and tools (the
+#: README and the pages under docs/)
 NAMING_FILES = ('twoview_servo_ros/processes/graph.py', 'Makefile', 'setup.py',
-                'launch/homing.launch.py', 'launch/sim.launch.py', 'README.md')
+                'launch/homing.launch.py', 'launch/sim.launch.py', 'README.md',
+                *sorted(str(p.relative_to(ROOT)) for p in (ROOT / 'docs').glob('*.md')))
 #: ``python -m X``, ``$(PY) -m X``, ``[sys.executable, '-m', 'X']`` (also across a line break)
 PYTHON_M = re.compile(r"(?:python3?|\$\(PY\)|sys\.executable)\W{0,6}-m\W{1,6}"
                       r"(twoview_servo_ros(?:\.\w+)*)")
@@ -122,13 +124,15 @@ def test_every_module_a_file_names_exists(path, monkeypatch):
 
 def test_the_naming_files_name_the_ways_in():
     """The patterns above find what they check (a pattern that matches nothing checks
-    nothing): the README's python -m modules, setup.py's command, the Makefile's tools."""
+    nothing): the pages' python -m modules, ros2 run and launch, the Makefile's tools."""
     found = {p: set(PYTHON_M.findall((ROOT / p).read_text())) for p in NAMING_FILES}
     assert {'twoview_servo_ros.devtools.mutate', 'twoview_servo_ros.devtools.docs'} <= \
         found['Makefile']
-    assert 'twoview_servo_ros.experiments.feature_probe' in found['README.md']
-    readme = (ROOT / 'README.md').read_text()
-    assert ROS2_RUN.findall(readme) and ROS2_LAUNCH.findall(readme)
+    pages = [p for p in NAMING_FILES if p.endswith('.md')]
+    assert 'README.md' in pages and len(pages) > 1
+    assert any(found[p] for p in pages)  # (python -m, also across a line break)
+    text = ' '.join((ROOT / p).read_text() for p in pages)
+    assert ROS2_RUN.findall(text) and ROS2_LAUNCH.findall(text)
     assert 'twoview-servo' in MAKE_BIN.findall((ROOT / 'Makefile').read_text())
     assert 'twoview_servo_ros.processes.graph.launch_specs' in DOTTED.findall(
         (ROOT / 'launch' / 'sim.launch.py').read_text())

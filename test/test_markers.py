@@ -157,20 +157,22 @@ def test_a_marked_test_may_start_them(tmp_path):
     assert outcomes == {'test_dds': 'passed', 'test_pybullet': 'passed'}
 
 
-def test_a_misspelt_or_hand_written_marker_fails_collection(tmp_path):
+def test_a_misspelt_or_contradictory_marker_fails_collection(tmp_path):
     source = ('import pytest\n\n\n@pytest.mark.slwo\ndef test_x():\n    pass\n\n\n'
-              '@pytest.mark.fast\ndef test_y():\n    pass\n')
+              '@pytest.mark.fast\n@pytest.mark.slow\ndef test_y():\n    pass\n')
     proc, _ = run_pytest(tmp_path, source, '--collect-only')
     out = proc.stdout + proc.stderr
     assert proc.returncode != 0, out
-    assert 'test_x: unknown marker slwo' in out and 'test_y: fast is given' in out, out
+    assert 'test_x: unknown marker slwo' in out and 'test_y: marked fast and slow' in out, out
 
 
 def test_fast_is_what_is_marked_none_of_the_others(tmp_path):
     source = ('import pytest\n\n\ndef test_a():\n    pass\n\n\n@pytest.mark.slow\n'
-              'def test_b():\n    pass\n\n\n@pytest.mark.ros\ndef test_c():\n    pass\n')
+              'def test_b():\n    pass\n\n\n@pytest.mark.ros\ndef test_c():\n    pass\n'
+              '\n\n@pytest.mark.fast\ndef test_d():\n    pass\n')  # as if it were not written
     proc, outcomes = run_pytest(tmp_path, source, '-m', 'fast')
-    assert proc.returncode == 0 and outcomes == {'test_a': 'passed'}, proc.stdout
+    assert proc.returncode == 0, proc.stdout
+    assert outcomes == {'test_a': 'passed', 'test_d': 'passed'}, proc.stdout
 
 
 PY = sys.executable

@@ -1,24 +1,42 @@
-"""What each pipeline parameter means: its unit, its description and, where there is one, the
-paper's equation. The one table of that fact.
+"""Every parameter of every node: one declaration each, with its default, range or
+choices, unit and description. The one table of that fact; no rclpy here.
 
-The rest of a parameter's schema lives where it is enforced, each once: the default is the
-config dataclass's field (``core.params.SECTIONS``), the closed range is ``core.ranges.RANGES``,
-the choices of a string field are the constants its dataclass checks. This module joins them:
+Two kinds of parameter:
 
-- :func:`describe` is the ROS ParameterDescriptor's description (``ros2 param describe``);
-- :func:`params_table` is the README's parameter table;
-- :func:`wildcard_yaml` is the ``/**`` block of ``config/twoview_servo.yaml``.
+- the pipeline's (``controller.*``, ``policy.*``, ``estimator.*``, ``matcher.*``,
+  ``mount.*``), the fields of the core's config dataclasses, which the non-ROS tools use
+  too. Their schema lives where it is enforced, each part once: the default is the
+  dataclass field's (``core.params.SECTIONS``), the closed range is ``core.ranges.RANGES``,
+  the choices of a string field are the constants its dataclass checks, and :data:`DOCS`
+  here gives the unit and the meaning. :func:`pipeline_params` joins them.
+- the nodes' own (``camera.*``, ``limits.*``, ``image_transport``, the simulator's and the
+  bag nodes'): :data:`NODE_PARAMS`, a :class:`Param` each, with every part written there.
+  A parameter several nodes declare (``image_transport``, ``camera.width``) is declared
+  once and names each of its nodes; two different parameters of the same name
+  (``bag_record``'s and ``bag_play``'s ``topics``) are two declarations.
 
-``python -m twoview_servo_ros.devtools.docs`` writes the README table and the YAML block
-from here, and ``test/test_schema.py`` checks that the committed files, the dataclasses, the
-ranges and the nodes' descriptors agree with this table.
+:data:`NODES` says which config sections each node declares; the nodes declare everything
+from here (``nodes.common``), and the strict loader of ``core.params`` checks files against
+it. From the same declarations come:
+
+- :func:`describe` / :func:`description`: the ROS ParameterDescriptor's description
+  (``ros2 param describe``);
+- :func:`params_page`: ``docs/parameters.md``, the parameter table;
+- :func:`params_yaml`: the whole package params file, ``config/twoview_servo.yaml``.
+
+``python -m twoview_servo_ros.devtools.docs`` (``make docs``) writes both files from here,
+and ``test/test_schema.py`` checks that the committed files, the dataclasses, the ranges and
+the nodes' declarations agree with this module.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, Optional
 
+import yaml
+
 from .estimation import F_METHODS, H_METHODS
+from .p3dx import VelocityLimits
 from .ranges import RANGES
 from .switching import POLICIES
 
@@ -189,29 +207,281 @@ DOCS: dict[str, Doc] = {
 }
 
 
+# ----------------------------------------------------------------------------------------------
+# The nodes
+
+SIM, MATCHER, ESTIMATOR, CONTROLLER = 'p3dx_sim', 'feature_matcher', 'model_estimator', \
+    'switching_controller'
+RECORD, PLAY = 'bag_record', 'bag_play'
+
+#: node name -> the config sections it declares (every field of each), in the order of the
+#: params file's node sections (the data flow, then the bag tools)
+NODES: dict[str, tuple[str, ...]] = {
+    SIM: ('mount',),  # the true camera's pose on the simulated base
+    MATCHER: ('matcher',),
+    ESTIMATOR: ('estimator', 'mount'),
+    CONTROLLER: ('controller', 'policy', 'mount'),
+    RECORD: (),
+    PLAY: (),
+}
+
+#: section -> the node whose view of a params file builds that section's config for the
+#: non-ROS tools (``core.params.node_configs``). ``mount``: the simulator's, as it has been.
+SECTION_NODE: dict[str, str] = {'matcher': MATCHER, 'estimator': ESTIMATOR,
+                                'controller': CONTROLLER, 'policy': CONTROLLER, 'mount': SIM}
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter as its nodes declare it.
+
+    ``name``: dotted, as a params file nests it. ``default``: its ROS type is the default's
+    (an array as a tuple here; nodes get a list, :attr:`value`). ``unit``: '' for a pure
+    number, a flag or a name. ``text``: one line, what and why. ``range``: closed
+    ``(lo, hi)``, the descriptor's range, so rclpy refuses a value outside it (None: none).
+    ``choices``: the values a string takes, refused otherwise at declaration (None: not
+    fixed). ``nodes``: the nodes that declare it. ``wildcard``: the package params file
+    holds it in its ``/**`` block, not in the section of each of its nodes (below).
+    """
+
+    name: str
+    default: Any
+    unit: str
+    text: str
+    nodes: tuple[str, ...]
+    range: Optional[tuple[float, float]] = None
+    choices: Optional[tuple[str, ...]] = None
+    wildcard: bool = False
+
+    @property
+    def value(self) -> Any:
+        """The default as a node declares it: a new list for an array."""
+        return list(self.default) if isinstance(self.default, tuple) else self.default
+
+
+# The simulator's default camera: 60 deg over 640 x 480 px (sim.world.CameraSpec). Its
+# renderer, TinyRenderer, samples pixel (i, r) at x = i, y = H - 1 - r: the principal point
+# of the delivered image is (W / 2, H / 2 - 1) = (320, 239) (sim.world._tiny_renderer_model;
+# 239.5 with use_egl). The focal length is the params file's value, which has been the
+# nodes' since the file was written.
+_FOCAL_PX = 554.2562584220407
+_SIM_ESTIMATOR = (SIM, ESTIMATOR)
+_LIM = VelocityLimits()
+_LIMIT_UNITS = {'v_max': 'm/s', 'w_max': 'rad/s', 'a_max': 'm/s^2', 'alpha_max': 'rad/s^2'}
+_LIMIT_TEXT = {'v_max': 'speed', 'w_max': 'turn rate', 'a_max': 'acceleration',
+               'alpha_max': 'angular acceleration'}
+_LENS_CHOICES = "'' (none), plumb_bob, rational_polynomial or equidistant"
+
+#: every node-level parameter, once, in the order the params file lists them (a dotted
+#: group, ``camera.*``, together where its first member is).
+#:
+#: Where the package params file holds each: ROS 2 lets a node's own section beat every
+#: ``/**`` value, also a later file's ``/**`` and a plain ``-p name:=value``. The parameters
+#: the file has always held in node sections stay there (the simulator's world, the
+#: estimator's and the controller's fallback camera: override them with ``-p
+#: <node>:name:=value`` or a node section); those it did not hold are ``wildcard``, in its
+#: ``/**`` block, so that a plain ``-p image_transport:=compressed`` or an overlay's ``/**``
+#: ``limits`` still takes effect as it did. The bag tools' are in their sections: their
+#: ``topics`` are two parameters.
+NODE_PARAMS: tuple[Param, ...] = (
+    # -- the simulator (p3dx_sim)
+    Param('scene', 'mixed', '', 'the simulated world: planar, general, mixed (procedural '
+          'textures) or photo (the mixed layout textured with photographs)', (SIM,),
+          choices=('planar', 'general', 'mixed', 'photo')),
+    Param('seed', 0, '', 'seed of the scene (textures and layout), of the wheel slip and of '
+          'the image noise', (SIM,), range=(0, 2**31 - 1)),
+    Param('camera_rate_hz', 10.0, 'Hz', 'frames per simulated second', (SIM,),
+          range=(0.1, 1000.0)),
+    Param('physics_hz', 240.0, 'Hz', 'physics substeps per simulated second', (SIM,),
+          range=(10.0, 10000.0)),
+    # -- the camera: the estimator's fallback until camera/camera_info arrives, the
+    #    controller's focal length until then, the simulator's true camera
+    Param('camera.alpha_x', _FOCAL_PX, 'px', "focal length until camera/camera_info "
+          "arrives: the estimator's fallback intrinsics, the controller's gains (default: "
+          "the simulator's camera)", (ESTIMATOR, CONTROLLER), range=(1.0, 1e5)),
+    Param('camera.alpha_y', _FOCAL_PX, 'px', "vertical focal length, the estimator's "
+          'fallback until camera/camera_info arrives', (ESTIMATOR,), range=(1.0, 1e5)),
+    Param('camera.cx', 320.0, 'px', "principal point x, the estimator's fallback until "
+          "camera/camera_info arrives (the simulator's: W / 2)", (ESTIMATOR,),
+          range=(0.0, 1e5)),
+    Param('camera.cy', 239.0, 'px', "principal point y, the estimator's fallback until "
+          "camera/camera_info arrives (the simulator's rendered image: H / 2 - 1)",
+          (ESTIMATOR,), range=(0.0, 1e5)),
+    Param('camera.width', 640, 'px', "image width: the simulator's images; the estimator's "
+          'fallback until camera/camera_info arrives', _SIM_ESTIMATOR, range=(16, 4096)),
+    Param('camera.height', 480, 'px', "image height: the simulator's images; the "
+          "estimator's fallback until camera/camera_info arrives", _SIM_ESTIMATOR,
+          range=(16, 4096)),
+    Param('camera.hfov_deg', 60.0, 'deg', 'horizontal field of view of the simulated image '
+          'as delivered (distorted, with a lens)', (SIM,), range=(1.0, 179.0)),
+    Param('camera.distortion_model', '', '', f'lens model, as camera_info names it: '
+          f"{_LENS_CHOICES}; the simulator's lens, the estimator's fallback until "
+          'camera/camera_info arrives (a lens it cannot use: no geometry, named in the '
+          'diagnostics)', _SIM_ESTIMATOR),
+    Param('camera.d', (0.0,), '', 'lens coefficients (5 plumb_bob, 8 rational_polynomial, '
+          "4 equidistant; all zero: none): the simulator's lens, the estimator's fallback",
+          _SIM_ESTIMATOR),
+    Param('camera_latency_s', 0.0, 's', "from a frame's exposure (its stamp) to its "
+          "publication, the world moving on meanwhile: a real camera's delay", (SIM,),
+          range=(0.0, 10.0)),
+    Param('base.time_constant_s', 0.0, 's', 'first-order lag of the wheel speeds behind '
+          'the commanded ones (0: none)', (SIM,), range=(0.0, 10.0)),
+    Param('base.slip_sigma', 0.0, '', 'wheel slip: each wheel speed scaled by 1 + N(0, '
+          'sigma), redrawn every 0.5 s, seeded by seed (0: none)', (SIM,), range=(0.0, 0.5)),
+    Param('start_x', 1.0, 'm', "start pose x, paper frame (the paper's real-robot start)",
+          (SIM,)),
+    Param('start_z', -3.0, 'm', 'start pose z, paper frame (the target at 0)', (SIM,)),
+    Param('start_phi_deg', 0.0, 'deg', 'start heading, paper frame', (SIM,)),
+    Param('lockstep', False, '', 'step only after a cmd_vel answered the last frame '
+          '(repeatable runs); false: real time', (SIM,)),
+    Param('lockstep_timeout_s', 2.0, 's', 'wall time to wait for cmd_vel in lockstep '
+          'before stepping with the last command', (SIM,), range=(0.001, 3600.0)),
+    Param('use_egl', False, '', 'render with the EGL plugin (GPU) if available', (SIM,),
+          wildcard=True),
+    Param('image_profile', 'clean', '', 'camera realism of the rendered frames '
+          '(sim.image_profiles: noise, blur, JPEG, a lighting change between the target '
+          'capture and homing; noise seeded by seed and frame)', (SIM,),
+          choices=('clean', 'realistic', 'harsh'), wildcard=True),
+    # -- the matcher (feature_matcher)
+    Param('target_image_path', '', '', 'target image file (cv2.imread), read once at start; '
+          'empty: the target/image topic or the capture_target service', (MATCHER,)),
+    Param('best_effort_input', False, '', 'subscribe camera/image_raw best-effort (to match '
+          'a best-effort camera driver)', (MATCHER,), wildcard=True),
+    Param('image_transport', 'raw', '', 'raw: sensor_msgs/Image on camera/image_raw; '
+          'compressed: sensor_msgs/CompressedImage (JPEG, PNG) on camera/image_raw/'
+          "compressed (the matcher's target too, on target/image/compressed); the "
+          "estimator's debug view takes the matcher's", (MATCHER, ESTIMATOR),
+          choices=('raw', 'compressed'), wildcard=True),
+    # -- the estimator (model_estimator)
+    Param('debug_image_max_hz', 5.0, 'Hz', 'most two_view/debug_image frames per second of '
+          'image time, drawn only while subscribed (0: never)', (ESTIMATOR,),
+          range=(0.0, 1000.0), wildcard=True),
+    # -- the controller (switching_controller)
+    Param('use_stamped', False, '', 'publish cmd_vel as TwistStamped instead of Twist',
+          (CONTROLLER,)),
+    Param('autostart', False, '', 'start servoing without waiting for the start service',
+          (CONTROLLER,)),
+    Param('watchdog_timeout_s', 0.5, 's', 'node clock without geometry before the robot is '
+          'stopped (three frame periods where the camera is slower)', (CONTROLLER,),
+          range=(0.01, 60.0)),
+    Param('control_rate_hz', 0.0, 'Hz', 'between the frames of a camera slower than this, '
+          'commands at this rate (node clock) from the pose predicted with the commands sent '
+          '(0: answer frames only; not with the lockstep simulator, whose clock stands still '
+          'between frames)', (CONTROLLER,), range=(0.0, 100.0)),
+    *(Param(f'limits.{k}', float(getattr(_LIM, k)), _LIMIT_UNITS[k],
+            f'most commanded {_LIMIT_TEXT[k]} (core.p3dx.VelocityLimits, applied by '
+            'p3dx.saturate)', (CONTROLLER,), range=(1e-3, 100.0), wildcard=True)
+      for k in ('v_max', 'w_max', 'a_max', 'alpha_max')),
+    # -- the recorder (bag_record)
+    Param('topics', ('camera/image_raw', 'camera/camera_info', 'cmd_vel', 'servo/state',
+                     'two_view/geometry', 'odom', 'clock'), '',
+          'topics to record: name (type from the graph) or name:pkg/msg/Type (subscribed at '
+          'once)', (RECORD,)),
+    Param('output', '', '', 'bag directory to create, never overwritten (empty: '
+          'rosbag2_<UTC time>)', (RECORD,)),
+    Param('storage', 'mcap', '', 'storage plugin of the bag', (RECORD,),
+          choices=('mcap', 'sqlite3')),
+    Param('max_bytes', 0, 'bytes', 'split the bag past this size per file (0: never)',
+          (RECORD,)),
+    Param('max_duration_s', 0.0, 's', 'split the bag past this duration per file (0: never)',
+          (RECORD,)),
+    Param('discovery_period_s', 0.5, 's', 'between searches of the graph for topics not yet '
+          'subscribed', (RECORD,)),
+    # -- the player (bag_play)
+    Param('bag', '', '', 'the rosbag2 directory (or one .mcap / .db3 file) to play; '
+          'required', (PLAY,)),
+    Param('rate', 1.0, '', 'playback speed factor (2: twice as fast)', (PLAY,)),
+    Param('start_offset_s', 0.0, 's', 'skip this much at the start of the bag', (PLAY,)),
+    Param('delay_s', 0.0, 's', 'wall time to wait before the first message', (PLAY,)),
+    Param('wait_for_subscribers_s', 0.0, 's', 'wait up to this long for every played topic '
+          'to have a subscriber', (PLAY,)),
+    Param('loop', False, '', 'play again at the end', (PLAY,)),
+    Param('clock', False, '', "publish /clock from the bag's time (the bag's own /clock is "
+          'then not played)', (PLAY,)),
+    Param('clock_rate_hz', 40.0, 'Hz', '/clock publication rate while waiting', (PLAY,)),
+    Param('remap', ('',), '', 'topic renames "from:=to" (empty strings are ignored)',
+          (PLAY,)),
+    Param('topics', ('',), '', 'topics to play (empty: all)', (PLAY,)),
+    Param('exit_when_done', True, '', 'shut down after the last message (as ros2 bag play)',
+          (PLAY,)),
+)
+
+#: what rclpy declares on every node by itself: known to the strict loader, not written in
+#: the params file (launch files and ``twoview-servo`` set use_sim_time per node)
+ROS_AUTOMATIC: tuple[Param, ...] = (
+    Param('use_sim_time', False, '', 'the node clock follows /clock (rclpy)', tuple(NODES)),
+    Param('start_type_description_service', True, '', "serve the node's message type "
+          'descriptions (rclpy)', tuple(NODES)),
+)
+
+
+def node_params(node: str) -> tuple[Param, ...]:
+    """The parameters ``node`` declares besides its config sections, in declaration order."""
+    if node not in NODES:
+        raise KeyError(f'unknown node {node!r}')
+    return tuple(p for p in NODE_PARAMS if node in p.nodes)
+
+
+def param(node: str, name: str) -> Param:
+    """``node``'s own parameter ``name`` (KeyError where it declares none by that name)."""
+    for p in node_params(node):
+        if p.name == name:
+            return p
+    raise KeyError(f'{node} declares no parameter {name!r} of its own')
+
+
+def pipeline_params() -> list[Param]:
+    """The fields of the config sections as :class:`Param` s: default from the dataclass,
+    range from ``core.ranges``, unit, text and choices from :data:`DOCS`."""
+    out = []
+    for name, default in _defaults().items():
+        section = name.split('.', 1)[0]
+        d = DOCS[name]
+        out.append(Param(name, tuple(default) if isinstance(default, list) else default,
+                         d.unit, d.text, tuple(n for n, s in NODES.items() if section in s),
+                         RANGES.get(name), d.choices, wildcard=True))
+    return out
+
+
+def all_params() -> list[Param]:
+    """Every declaration: the pipeline's, then the nodes' own."""
+    return pipeline_params() + list(NODE_PARAMS)
+
+
+# ----------------------------------------------------------------------------------------------
+# Descriptions
+
+
 def _fmt_num(v: float) -> str:
     return str(v) if isinstance(v, int) else f'{v:g}'
 
 
-def range_text(name: str) -> str:
-    """``[lo, hi]`` from ``core.ranges.RANGES``, '' where the parameter has none."""
-    rng = RANGES.get(name)
+def _range_of(rng: Optional[tuple]) -> str:
     return f'[{_fmt_num(rng[0])}, {_fmt_num(rng[1])}]' if rng else ''
+
+
+def range_text(name: str) -> str:
+    """``[lo, hi]`` of a pipeline parameter from ``core.ranges.RANGES``, '' where none."""
+    return _range_of(RANGES.get(name))
+
+
+def description(p: Param) -> str:
+    """The ROS ParameterDescriptor description: the text, unit, choices, range, default."""
+    parts = [p.text]
+    if p.unit:
+        parts.append(f'unit {p.unit}')
+    if p.choices:
+        parts.append('one of ' + ', '.join(c if c else "''" for c in p.choices))
+    if p.range:
+        parts.append(f'range {_range_of(p.range)}')
+    parts.append(f'default {p.value!r}')
+    return '; '.join(parts)
 
 
 def describe(name: str, default: Any) -> str:
     """The ROS ParameterDescriptor description of one pipeline parameter."""
     d = DOCS[name]
-    parts = [d.text]
-    if d.unit:
-        parts.append(f'unit {d.unit}')
-    if d.choices:
-        parts.append('one of ' + ', '.join(d.choices))
-    rng = range_text(name)
-    if rng:
-        parts.append(f'range {rng}')
-    parts.append(f'default {default!r}')
-    return '; '.join(parts)
+    return description(Param(name, default, d.unit, d.text, (), RANGES.get(name), d.choices))
 
 
 def yaml_value(v: Any) -> str:
@@ -227,47 +497,139 @@ def yaml_value(v: Any) -> str:
         return text
     if isinstance(v, (list, tuple)):
         return '[' + ', '.join(yaml_value(x) for x in v) + ']'
-    return str(v) if v != '' else "''"
+    text = str(v)
+    try:
+        plain = yaml.safe_load(f'[{text}]') == [v]  # a flow item too (a list's element)
+    except yaml.YAMLError:
+        plain = False
+    return text if plain and text else "'" + text.replace("'", "''") + "'"
 
 
 def _defaults() -> dict[str, Any]:
-    from .params import all_defaults  # params imports this module's neighbours, not this
+    from .params import all_defaults  # params imports this module
     return all_defaults()
 
 
+# ----------------------------------------------------------------------------------------------
+# The parameter table (docs/parameters.md)
+
+PAGE_HEADER = """\
+# Parameters
+
+Every parameter of every node of the package: its default, unit, range or choices and
+meaning. Written from `core/schema.py` by `make docs` (`python -m
+twoview_servo_ros.devtools.docs`), as are `config/twoview_servo.yaml` (the package's
+params file, every value below) and the descriptions `ros2 param describe` shows: edit the
+schema, a config dataclass's default or `core/ranges.py`, not this page.
+
+The column *params file* says where `config/twoview_servo.yaml` holds each value: `/**`,
+the block every node reads (each takes what it declares: the pipeline's sections
+`controller`, `policy`, `estimator`, `matcher`, `mount`, and some of the nodes' own), or
+`node`, the section of each node that declares it (`/p3dx_sim`, ...; a parameter of two
+nodes in both, with the same value). ROS 2 lets a node's section beat every `/**` value,
+a plain `-p name:=value` on the command line included: override those with `-p
+<node>:name:=value` or a node section of your own file. rclpy's `use_sim_time` and
+`start_type_description_service` are on every node and not in the file. Bounds are
+closed; a value outside them, of the wrong type or under a misspelled name is refused,
+naming it.
+"""
+
+
+def _cell(text: str) -> str:
+    return text.replace('|', '\\|')
+
+
 def params_table() -> str:
-    """The README's parameter table (markdown), one row per pipeline parameter."""
-    rows = ['| parameter | default | unit | range or choices | meaning |',
-            '|---|---|---|---|---|']
-    for name, default in _defaults().items():
-        d = DOCS[name]
-        span = range_text(name) or (', '.join(f'`{c}`' for c in d.choices) if d.choices
-                                    else '')
-        rows.append(f'| `{name}` | `{yaml_value(default)}` | {d.unit} | {span} | '
-                    f'{d.text} |')
+    """The parameter table (markdown), one row per declaration: the pipeline's, then the
+    nodes' own."""
+    rows = ['| parameter | nodes | params file | default | unit | range or choices | meaning |',
+            '|---|---|---|---|---|---|---|']
+    for p in all_params():
+        span = _range_of(p.range) or (', '.join(f'`{c}`' if c else "`''`"
+                                                for c in p.choices) if p.choices else '')
+        nodes = ', '.join(f'`{n}`' for n in p.nodes)
+        where = '`/**`' if p.wildcard else 'node'
+        rows.append(f'| `{p.name}` | {nodes} | {where} | `{_cell(yaml_value(p.default))}` | '
+                    f'{p.unit} | {span} | {_cell(p.text)} |')
     return '\n'.join(rows) + '\n'
 
+
+def params_page() -> str:
+    """``docs/parameters.md``: a heading, where each parameter lives, and the table."""
+    return PAGE_HEADER + '\n' + params_table()
+
+
+# ----------------------------------------------------------------------------------------------
+# The package params file (config/twoview_servo.yaml)
 
 YAML_HEADER = """\
 # Parameters of the whole pipeline (ROS 2 params file).
 # Load with: ros2 run twoview_servo_ros <node> --ros-args --params-file config/twoview_servo.yaml
 # The non-ROS tools read the same file: twoview-servo synth --params config/twoview_servo.yaml
-# The /** block is written from core/schema.py (python -m twoview_servo_ros.devtools.docs):
-# edit the dataclass default, core/ranges.py or core/schema.py, not these lines.
+# This file is written from core/schema.py (python -m twoview_servo_ros.devtools.docs): edit
+# core/schema.py, the dataclass default or core/ranges.py, not these lines.
+"""
+
+NODE_SECTIONS_HEADER = """\
+# Per-node settings (the nodes of twoview_servo_ros.nodes). A node section beats a plain
+# `-p name:=value` on the command line (that is a /** value); override these with
+# `-p p3dx_sim:name:=value`, as `twoview-servo sim` does.
 """
 
 
+def _comment(p: Param, name_nodes: bool = False) -> str:
+    """A value's comment: its unit and meaning; ``name_nodes``: its nodes first (a node's
+    own parameter in the ``/**`` block)."""
+    note = f'{p.unit}: {p.text}' if p.unit else p.text
+    return f"({', '.join(p.nodes)}) {note}" if name_nodes else note
+
+
+def _yaml_block(params: list[Param], indent: int, name_nodes: bool = False) -> list[str]:
+    """``params`` nested by their dotted names, a group where its first member is, each
+    value with its unit and meaning as a comment (see :func:`_comment`)."""
+    tree: dict[str, Any] = {}
+    for p in params:
+        *heads, last = p.name.split('.')
+        d = tree
+        for h in heads:
+            d = d.setdefault(h, {})
+        d[last] = p
+
+    def walk(d: dict, depth: int) -> list[str]:
+        pad = ' ' * (indent + 2 * depth)
+        out = []
+        for key, v in d.items():
+            if isinstance(v, dict):
+                out.append(f'{pad}{key}:')
+                out.extend(walk(v, depth + 1))
+            else:
+                out.append(f'{pad}{key}: {yaml_value(v.default)}  # '
+                           f'{_comment(v, name_nodes)}')
+        return out
+
+    return walk(tree, 0)
+
+
 def wildcard_yaml() -> str:
-    """The header and the ``/**`` block of the package's params file, every parameter with
-    its unit and meaning as a comment."""
+    """The header and the ``/**`` block of the package's params file: every pipeline
+    parameter, then the nodes' own that are :attr:`Param.wildcard`, each with its unit and
+    meaning as a comment."""
     out = [YAML_HEADER.rstrip('\n'), '/**:', '  ros__parameters:']
-    section = ''
-    for name, default in _defaults().items():
-        sec, key = name.split('.', 1)
-        if sec != section:
-            out.append(f'    {sec}:')
-            section = sec
-        d = DOCS[name]
-        note = f'{d.unit}: {d.text}' if d.unit else d.text
-        out.append(f'      {key}: {yaml_value(default)}  # {note}')
+    out.extend(_yaml_block(pipeline_params(), 4))
+    out.extend(_yaml_block([p for p in NODE_PARAMS if p.wildcard], 4, name_nodes=True))
     return '\n'.join(out) + '\n'
+
+
+def node_yaml(node: str) -> str:
+    """``node``'s section of the package's params file: its own parameters that are not
+    :attr:`Param.wildcard` (one of several nodes is in the section of each)."""
+    return '\n'.join([f'/{node}:', '  ros__parameters:']
+                     + _yaml_block([p for p in node_params(node) if not p.wildcard], 4)
+                     ) + '\n'
+
+
+def params_yaml() -> str:
+    """The whole package params file: the ``/**`` block, then each node's section."""
+    return (wildcard_yaml() + '\n' + NODE_SECTIONS_HEADER
+            + ''.join(node_yaml(n) for n in NODES
+                      if any(not p.wildcard for p in node_params(n))))
