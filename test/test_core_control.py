@@ -244,15 +244,15 @@ def test_focal_length_25_percent_off_converges(focal, start):
 
 
 def _focal_after(scale, degs, band=0.1):
-    """focal_scale of a pose law fed the exact H of a camera ``scale`` times the configured
-    focal length, at headings ``degs`` (one frame each, 1 s apart)."""
-    from twoview_servo_ros.core.controllers import PoseHomographyController
-    c = PoseHomographyController(ControllerConfig(focal_band=band), A)
+    """The focal scale in use by an end phase fed the exact H of a camera ``scale`` times the
+    configured focal length, at headings ``degs`` (one frame each, 1 s apart)."""
+    from twoview_servo_ros.core.endphase import PoseEndPhase
+    c = PoseEndPhase(ControllerConfig(focal_band=band), A)
     for k, deg in enumerate(degs):
         H = homography(P(-1.0, -6.0, deg), np.array([0.0, 0.0, -1.0]), 8.0, A * scale)
         c.observe(float(k), Measurement(float(k), h13=H[0, 2], h33=H[2, 2], H=H,
                                         h_valid=True), 0.0, 0.0)
-    return c.focal_scale
+    return c.focal.scale
 
 
 def test_focal_estimate_is_used_on_the_safe_side():
@@ -275,19 +275,19 @@ def test_focal_margin_reads_h_with_a_shorter_focal_length():
     """The posture law reads H with an estimated focal length shortened by its distance from
     the configured one, at most ``focal_margin``; the configured one as it is. The estimate
     itself (``focal_scale``) is not shortened."""
-    from twoview_servo_ros.core.controllers import PoseHomographyController
-    c = PoseHomographyController(ControllerConfig(focal_margin=0.1), A)
-    assert c.focal_scale == 1.0 and c.law_alpha == A
+    from twoview_servo_ros.core.endphase import PoseEndPhase
+    c = PoseEndPhase(ControllerConfig(focal_margin=0.1), A)
+    assert c.focal.scale == 1.0 and c.focal.law_alpha == A
     for s, used in ((0.97, 0.97 * 0.97), (0.8, 0.8 * 0.9), (1.3, 1.3 * 0.9)):
-        c.focal_scale = s
-        assert c.law_alpha == pytest.approx(used * A)
-    c.focal_scale = 0.8
+        c.focal.scale = s
+        assert c.focal.law_alpha == pytest.approx(used * A)
+    c.focal.scale = 0.8
     H = homography(P(-1.0, -6.0, 10.0), np.array([0.0, 0.0, -1.0]), 8.0, A)
     m = Measurement(0.0, h13=H[0, 2], h33=H[2, 2], H=H, h_valid=True)
-    assert c.pose(m) == pytest.approx(pose_from_homography(H, 0.72 * A, c.d))
-    c = PoseHomographyController(ControllerConfig(focal_margin=0.0), A)
-    c.focal_scale = 0.8
-    assert c.law_alpha == pytest.approx(0.8 * A)
+    assert c.pose(m) == pytest.approx(pose_from_homography(H, 0.72 * A, c.plane.d))
+    c = PoseEndPhase(ControllerConfig(focal_margin=0.0), A)
+    c.focal.scale = 0.8
+    assert c.focal.law_alpha == pytest.approx(0.8 * A)
     with pytest.raises(ValueError, match='focal_margin'):
         ControllerConfig(focal_margin=0.6)
 
@@ -439,11 +439,11 @@ def test_focal_estimate_ignores_a_plane_turned_away():
     where the views are symmetric, as 7 % short (the reverse). With the epipole the tilt
     shows, they are no evidence and the configured focal length stays; the same frames of a
     plane facing the camera, the camera 20 % short, still give the estimate."""
-    from twoview_servo_ros.core.controllers import PoseHomographyController
+    from twoview_servo_ros.core.endphase import PoseEndPhase
     from twoview_servo_ros.core.models import focal_evidence
 
     def run(x, z, turn, scale, deg=20.0):
-        c = PoseHomographyController(ControllerConfig(), A)
+        c = PoseEndPhase(ControllerConfig(), A)
         num = den = 0.0
         for k in range(100):
             pose = P(x, z, deg - 0.04 * k)
@@ -453,7 +453,7 @@ def test_focal_estimate_ignores_a_plane_turned_away():
             num, den = num + n, den + d
             c.observe(float(k), Measurement(float(k), e_cx, e_tx, H[0, 2], H[2, 2], H,
                                             True, True), 0.0, 0.0)
-        return c.focal_scale, math.sqrt(num / den)
+        return c.focal.scale, math.sqrt(num / den)
 
     s, eq9_alone = run(-1.0, -3.0, 20.0, 1.0)
     assert eq9_alone > 1.0 + ControllerConfig().focal_band
@@ -485,13 +485,12 @@ def test_plane_scale_learns_only_from_a_plane_facing_the_target_camera(monkeypat
     """
     import dataclasses
 
-    from twoview_servo_ros.core import controllers
-    from twoview_servo_ros.core.controllers import PoseHomographyController
+    from twoview_servo_ros.core.endphase import PoseEndPhase, plane
     from twoview_servo_ros.core.frames import unicycle_step
 
     def run(turn, structure):
         cfg = dataclasses.replace(ControllerConfig(), scale_online=True, d_over_nz=-8.0)
-        c = PoseHomographyController(cfg, A)
+        c = PoseEndPhase(cfg, A)
         pose, v, w, dt = P(-1.0, -4.0, 15.0), 0.15, -0.01, 0.1
         for k in range(200):
             H = homography(pose, _turned_plane(turn), 4.0, A)
@@ -499,14 +498,14 @@ def test_plane_scale_learns_only_from_a_plane_facing_the_target_camera(monkeypat
             c.observe(k * dt, Measurement(k * dt, e_cx, e_tx, H[0, 2], H[2, 2], H, True, True),
                       v, w, structure)
             pose = unicycle_step(pose, v, w, dt)
-        return c.d
+        return c.plane.d
 
     assert run(0.0, False) == pytest.approx(-4.0, rel=0.01)
     assert run(0.0, True) == pytest.approx(-4.0, rel=0.01)
     assert run(20.0, False) == -8.0
     assert run(20.0, True) == -8.0
     turned = -4.0 / math.cos(math.radians(20.0))  # d_pi / n_z of the turned plane
-    monkeypatch.setattr(controllers, 'SCALE_MAX_TILT', (math.inf, math.inf))
+    monkeypatch.setattr(plane, 'SCALE_MAX_TILT', (math.inf, math.inf))
     assert run(20.0, False) / turned < 0.9  # what the test keeps out: 17 % short
 
 
@@ -527,10 +526,10 @@ def test_posture_law_steers_alike_whatever_plane_distance_is_configured(x, z, de
     (-2, -10, -20) was left 4.8 cm beside the goal with the bearing faded to 1 %."""
     import dataclasses
 
-    from twoview_servo_ros.core.controllers import PoseHomographyController
+    from twoview_servo_ros.core.endphase import PoseEndPhase
     m = _pose_measurement(x, z, deg)  # the true plane at 8 m
-    true = PoseHomographyController(ControllerConfig(), A)
-    off = PoseHomographyController(dataclasses.replace(ControllerConfig(), d_over_nz=-8.0 * k), A)
+    true = PoseEndPhase(ControllerConfig(), A)
+    off = PoseEndPhase(dataclasses.replace(ControllerConfig(), d_over_nz=-8.0 * k), A)
     v0, w0, i0 = true.polar(m)
     v1, w1, i1 = off.polar(m)
     assert i1['e'] == pytest.approx(k * i0['e'], rel=1e-9)
@@ -539,13 +538,13 @@ def test_posture_law_steers_alike_whatever_plane_distance_is_configured(x, z, de
 
 
 def test_posture_law_heads_for_the_goal_and_reverses_past_it():
-    from twoview_servo_ros.core.controllers import PoseHomographyController
-    c = PoseHomographyController(ControllerConfig(), A)
+    from twoview_servo_ros.core.endphase import PoseEndPhase
+    c = PoseEndPhase(ControllerConfig(), A)
     v, w, info = c.polar(_pose_measurement(0.0, -2.0, 0.0))
     assert v > 0 and abs(w) < 1e-9 and not info['reverse']      # straight ahead
     v, w, info = c.polar(_pose_measurement(0.0, 0.5, 0.0))
     assert v < 0 and info['reverse']                              # past it: back up
-    c = PoseHomographyController(ControllerConfig(), A)
+    c = PoseEndPhase(ControllerConfig(), A)
     v, w, _ = c.polar(_pose_measurement(1.0, -3.0, 0.0))          # goal ahead, to the left
     assert v > 0 and w > 0  # phi > 0 heads towards -x (eq. 2: dx/dt = -v sin phi)
 
@@ -555,8 +554,8 @@ def test_posture_law_is_continuous_with_the_goal_beside_the_robot():
     it as the robot turns: the observed z crosses 0 and the goal's bearing crosses -90 deg.
     The steering must not jump there (the old law flipped the faded bearing by pi s: w jumped
     by 0.03 rad/s at the crossing, and the rendered run hunted +-1.5 deg in heading)."""
-    from twoview_servo_ros.core.controllers import PoseHomographyController
-    c = PoseHomographyController(ControllerConfig(), A)
+    from twoview_servo_ros.core.endphase import PoseEndPhase
+    c = PoseEndPhase(ControllerConfig(), A)
     ws = [c.polar(_pose_measurement(-0.024, z, 0.5))[1] for z in (-2e-4, -1e-4, 1e-4, 2e-4)]
     steps = np.abs(np.diff(ws))
     assert steps.max() < 1e-3, ws
@@ -566,13 +565,13 @@ def test_posture_law_is_continuous_with_the_goal_beside_the_robot():
 
 def test_posture_law_stabilises_the_unicycle_from_poses_around_the_goal():
     """Exact pose measurements, eq. 2 integrated: the law alone brings the robot home."""
-    from twoview_servo_ros.core.controllers import PoseHomographyController
+    from twoview_servo_ros.core.endphase import PoseEndPhase
     from twoview_servo_ros.core.frames import unicycle_step
     # (tolerances: within pose_e0 |d_over_nz| of the goal the bearing fades out, so a start
     # past the goal and off its axis keeps a lateral residual of a few cm and a heading of 1-2 deg)
     for start, tol, tol_deg in [((0.5, -2.0, 10.0), 0.02, 0.5), ((-0.3, -1.0, -15.0), 0.02, 0.5),
                                 ((0.0, -3.0, 20.0), 0.02, 0.5), ((0.2, 0.4, 5.0), 0.05, 2.0)]:
-        c = PoseHomographyController(ControllerConfig(), A)
+        c = PoseEndPhase(ControllerConfig(), A)
         pose, last = P(*start), (0.0, 0.0)
         for k in range(1200):
             m = _pose_measurement(*pose[:2], math.degrees(pose.phi))

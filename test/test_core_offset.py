@@ -16,8 +16,8 @@ from test_core_control import assert_alignment_reproduces
 
 from twoview_servo_ros.core.controllers import (ControllerConfig, EpipolarController,
                                                 HomographyController, Measurement,
-                                                PoseHomographyController, camera_to_goal_base,
-                                                goal_base_to_camera)
+                                                camera_to_goal_base, goal_base_to_camera)
+from twoview_servo_ros.core.endphase import PoseEndPhase
 from twoview_servo_ros.core.frames import Pose2D, unicycle_step
 from twoview_servo_ros.core.models import (epipoles, homography, homography_elements,
                                            psi_principal)
@@ -157,13 +157,13 @@ def test_pose_law_estimates_the_base_pose(base):
     frame (the h13 heading helper, which reads the camera's position, included)."""
     off = (0.3, 0.05)
     cfg = ControllerConfig(focal_online=False)
-    c = PoseHomographyController(cfg, A, camera_offset=off)
+    c = PoseEndPhase(cfg, A, camera_offset=off)
     m = _meas(_cam(base, off), cfg.d_over_nz)
     for k in range(3):
         m.t = float(k)
         c.observe(float(k), m, 0.0, 0.0)
     assert c.pose_estimate == pytest.approx(tuple(base), abs=1e-9)
-    on_axle = PoseHomographyController(cfg, A)
+    on_axle = PoseEndPhase(cfg, A)
     on_axle.observe(0.0, m, 0.0, 0.0)
     assert on_axle.pose_estimate == pytest.approx(tuple(_cam(base, off)), abs=1e-9)
 
@@ -174,7 +174,7 @@ def test_pose_law_verdict_at_the_goal_base_pose():
     off = (0.3, 0.0)
     cfg = ControllerConfig(focal_online=False)
     for cam, want in ((Pose2D(0.0, 0.0, 0.0), True), (P(0.0, 0.0, 4.0), False)):
-        c = PoseHomographyController(cfg, A, camera_offset=off)
+        c = PoseEndPhase(cfg, A, camera_offset=off)
         c.observe(0.0, _meas(cam, cfg.d_over_nz), 0.0, 0.0)
         assert c.at_goal(0.0, None) is want
 

@@ -98,10 +98,10 @@ def _law_after_driving(prior, true_d=-8.0, seconds=20.0, **cfg):
     while the robot drives the command it is told, with ``d_over_nz`` set to ``prior``."""
     import dataclasses
 
-    from twoview_servo_ros.core.controllers import (ControllerConfig, Measurement,
-                                                    PoseHomographyController)
+    from twoview_servo_ros.core.controllers import ControllerConfig, Measurement
+    from twoview_servo_ros.core.endphase import PoseEndPhase
     from twoview_servo_ros.core.models import homography
-    c = PoseHomographyController(
+    c = PoseEndPhase(
         dataclasses.replace(ControllerConfig(), d_over_nz=prior, **cfg), 554.26)
     pose, v, w, dt = Pose2D(-1.0, -6.0, math.radians(10.0)), 0.2, -0.01, 0.1
     for k in range(int(seconds / dt)):
@@ -122,7 +122,7 @@ def test_a_plane_distance_configured_too_short_is_replaced_by_the_learnt_one():
     from twoview_servo_ros.core.controllers import ControllerConfig
 
     def _plane_distance_in_use(prior, **kw):
-        return _law_after_driving(prior, **kw).d
+        return _law_after_driving(prior, **kw).plane.d
 
     assert _plane_distance_in_use(-4.0) == pytest.approx(-8.0, rel=0.02)
     assert _plane_distance_in_use(-2.5) == pytest.approx(-8.0, rel=0.02)
@@ -162,8 +162,9 @@ def test_the_fade_out_zone_stays_put_in_true_metres_when_the_learnt_distance_tak
     from twoview_servo_ros.core.controllers import ControllerConfig
     e0 = ControllerConfig().pose_e0
     half = _law_after_driving(-4.0)
-    assert half.d == pytest.approx(-8.0, rel=0.02)
-    assert half.fade_m == pytest.approx(e0 * 8.0, rel=0.02)  # 7 cm of true metres, as at -8
-    assert _law_after_driving(-4.0, seconds=0.5).fade_m == pytest.approx(e0 * 4.0)
-    assert _law_after_driving(-16.0).fade_m == pytest.approx(e0 * 16.0)
-    assert _law_after_driving(-16.0, scale_online=True).fade_m == pytest.approx(e0 * 16.0)
+    assert half.plane.d == pytest.approx(-8.0, rel=0.02)
+    assert half.plane.fade_m == pytest.approx(e0 * 8.0, rel=0.02)  # 7 cm of true metres
+    assert _law_after_driving(-4.0, seconds=0.5).plane.fade_m == pytest.approx(e0 * 4.0)
+    assert _law_after_driving(-16.0).plane.fade_m == pytest.approx(e0 * 16.0)
+    assert (_law_after_driving(-16.0, scale_online=True).plane.fade_m
+            == pytest.approx(e0 * 16.0))

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twoview_servo_ros.core.controllers import (ControllerConfig, Measurement,
-                                                PoseHomographyController)
+from twoview_servo_ros.core.controllers import ControllerConfig, Measurement
+from twoview_servo_ros.core.endphase import PoseEndPhase
 from twoview_servo_ros.core.frames import Pose2D, unicycle_step
 from twoview_servo_ros.core.models import homography
 from twoview_servo_ros.core.synthetic import SynthConfig, run_synthetic
@@ -62,8 +62,8 @@ def test_the_observer_integrates_each_command_from_when_it_acted():
     cfg = ControllerConfig(pose_filter_xz=0.01, pose_filter_phi=0.01, focal_online=False,
                            pose_phi_epipoles_m=0.0, pose_phi_h13=False)
     truth = Pose2D(0.3, -3.0, 0.05)
-    with_tl = PoseHomographyController(cfg, ALPHA)
-    without = PoseHomographyController(cfg, ALPHA)
+    with_tl = PoseEndPhase(cfg, ALPHA)
+    without = PoseEndPhase(cfg, ALPHA)
     tl = CommandTimeline()
     cmds = [(0.3 * (k % 3), 0.2 * ((k % 2) * 2 - 1)) for k in range(20)]
     dt, lat = 0.1, 0.25
@@ -158,7 +158,7 @@ def test_at_075_hz_one_bad_h_pose_moves_the_observer_by_a_third_of_its_error():
     a frame's H position and 99 % of its heading, so one bad H of a rendered frame (its
     heading 3.5 deg off: the lateral position 40 cm off) swung the observer and the law."""
     cfg = ControllerConfig(focal_online=False, pose_phi_epipoles_m=0.0, pose_phi_h13=False)
-    obs = PoseHomographyController(cfg, ALPHA)
+    obs = PoseEndPhase(cfg, ALPHA)
     truth = Pose2D(0.1, -1.0, 0.0)
     dt = 1.0 / 0.75
     for k in range(6):
@@ -208,8 +208,8 @@ def test_between_slow_frames_the_outputs_are_the_measured_ones_moved_on():
     t = 11 / 0.75
 
     def outputs(ctrl, heading_error):
-        x, z, phi = ctrl.hom.pose_estimate
-        ctrl.hom._obs = (x, z, phi + heading_error)
+        x, z, phi = ctrl.pose_estimate
+        ctrl.end_phase.observer.pose = (x, z, phi + heading_error)
         seen = []
         compute = ctrl.epi.compute
         ctrl.epi.compute = lambda tau, m: (seen.append((m.e_cx, m.e_tx)), compute(tau, m))[1]

@@ -1,4 +1,7 @@
-"""The epipolar and homography controllers of Table 1 and the switching controller (section 5).
+"""The epipolar and homography controllers of Table 1, with what keeps them continuous at a
+switch (section 5); the switching itself is ``core.switching``, and the pose-based end phase
+that commands the robot in the homography law's place (``homography_law: pose``) is
+``core.endphase``.
 
 A controller maps measured outputs and time to (v, w); it knows the camera only through
 ``alpha_x`` and never sees a pose. The laws' outputs are unbounded: saturation to the robot's
@@ -32,38 +35,15 @@ from typing import Optional
 
 import numpy as np
 
-from .frames import wrap_angle
 from .geometry_types import TwoViewGeometry
 from .giveup import DEFAULT_GIVE_UP_S
-from .models import focal_evidence, plane_tilt, pose_from_homography
 from .ranges import range_errors
-from .scale import PlaneScaleEstimator, ScaleEstimate
-from .timeline import MAX_PREDICT_S, CommandTimeline, gain_for, noise_gain_for
+from .timeline import gain_for
 from .trajectories import EpipolarTrajectory, HomographyTrajectory, cosine_decay
 
 EPIPOLAR = 1   # delta = 1 in the paper
 HOMOGRAPHY = 0  # delta = 0
 NO_MODEL = -1
-
-
-# The focal estimate (``focal_online``) is used once its evidence is this many times the
-# configured value's weight (``focal_prior``): ten frames at 28 deg; an approach gathers
-# hundreds.
-FOCAL_LATCH_EVIDENCE = 10.0
-# A frame is focal evidence when its plane's n_x puts at most these shares of its h31 and of
-# its 1 - h11^2 (core.models.plane_tilt). Chosen on logged runs (README, Limitations): in the
-# rendered general scene, where eq. 9 alone read a correct focal length 8-28 % off, they keep
-# it within 5 % (one run 14 %), and they keep x0.8-x1.2 in the synthetic mixed scene.
-FOCAL_MAX_TILT = (0.1, 0.2)
-# The plane-distance estimate (``scale_band``, ``scale_online``) reads H's position as eq. 9
-# does, so it takes the same frames as evidence: in the rendered general scene the rest left
-# runs parked 2-3 cm off and timing out (README, Results).
-SCALE_MAX_TILT = FOCAL_MAX_TILT
-# The re-approach (PoseHomographyController._update_via): the back-off ends within this
-# fraction of its distance from the point behind the goal (the rest of the way the law would
-# close slowly, v = gamma e), or after this many time constants 1 / pose_gamma of the law.
-REAPPROACH_REACHED = 0.3
-REAPPROACH_TIMEOUT_GAINS = 4.0
 
 
 Offset = tuple[float, float]
@@ -220,13 +200,6 @@ class Measurement:
         return cls(t, g.e_cx, g.e_tx, g.h13, g.h33, np.asarray(g.H, float), f_ok, h_ok)
 
 
-def _unicycle(pose: tuple[float, float, float], v: float, w: float, dt: float
-              ) -> tuple[float, float, float]:
-    """One Euler step of eq. 2 (the observer's prediction, as it always was)."""
-    x, z, phi = pose
-    return (x - math.sin(phi) * v * dt, z + math.cos(phi) * v * dt, phi + w * dt)
-
-
 class _Tracker:
     """Shared machinery: nu = dD/dt - k (y - D) with an offset that keeps continuity.
 
@@ -371,14 +344,19 @@ class HomographyController(_Tracker):
     """Table 1, right: outputs (h13, h33), v = d/n_z (h13 nu_13 / (a^2 h33) + nu_33).
 
     With the camera off the axle (``camera_offset = (l, s)``, the module docstring) the
-    outputs are the camera's: ``dy/dt = L (v - s w, w) + J_left l w`` (:meth:`L`)."""
+    outputs are the camera's: ``dy/dt = L (v - s w, w) + J_left l w`` (:meth:`L`).
+
+    ``blend_s``: how long the offset of a switch takes to fade (``config.blend_s`` unless
+    given): beside the pose-based end phase (``core.endphase``), which commands the robot
+    in its place, the law plans the h13/h33 goals of servo/state, and they fade with the
+    end phase's offset (``pose_blend_s``)."""
 
     def __init__(self, config: ControllerConfig, alpha_x: float,
-                 camera_offset: Offset = NO_OFFSET):
-        super().__init__((config.k_13, config.k_33), config.blend_s, camera_offset)
+                 camera_offset: Offset = NO_OFFSET, blend_s: Optional[float] = None):
+        super().__init__((config.k_13, config.k_33),
+                         config.blend_s if blend_s is None else blend_s, camera_offset)
         self.cfg = config
         self.alpha = alpha_x
-        self.focal_scale = 1.0  # alpha_true / alpha_x in use (the paper's: 1); see law_alpha
         self.traj: Optional[HomographyTrajectory] = None
         self.psi = float('nan')
         self.psi_dot = 0.0
@@ -442,13 +420,6 @@ class HomographyController(_Tracker):
         D, dD = tr(t, self.psi, self.psi_dot)
         return np.array(D), np.array(dD)
 
-    def observe(self, t: float, m: Measurement, v: float, w: float,
-                structure: bool = False, timeline: Optional[CommandTimeline] = None) -> None:
-        """Each frame, with the command in force; Table 1's law keeps no pose."""
-
-    def lead(self, t: float, now: float, timeline: CommandTimeline) -> None:
-        """The pose at ``now``, when the next command acts; Table 1's law keeps none."""
-
     def at_goal(self, tau: float, m: Measurement, scale: float = 1.0) -> bool:
         """At the goal by the images: past T2, h13 -> 0 and h33 -> 1 within the tolerances.
         One tier: ``scale`` (the pose law's inner band) does not apply to these."""
@@ -475,441 +446,3 @@ class HomographyController(_Tracker):
     def compute(self, t: float, m: Measurement) -> tuple[float, float]:
         v, w = self.Linv(m) @ self.nu(t, m)
         return float(v), float(w)
-
-    @property
-    def pose_estimate(self) -> Optional[tuple[float, float, float]]:
-        """The law's estimate of the robot pose (x, z, phi) in the target frame; None here:
-        Table 1's law keeps none."""
-        return None
-
-
-class PoseHomographyController(HomographyController):
-    """The homography law as a posture stabiliser on the pose that H measures.
-
-    Under ``n_x = 0`` (eq. 9) H gives the whole planar pose, ``(x, z) n_z / d_pi`` and
-    ``phi`` (:func:`core.models.pose_from_homography`), scaled to metres by the configured
-    ``d_over_nz``. In the target frame the distance ``e``, the bearing ``theta`` of the goal
-    seen from the robot and ``a = theta - phi`` obey ``de/dt = -v cos a``,
-    ``da/dt = -w + v sin a / e``, ``dtheta/dt = v sin a / e``; the law of Aicardi et al.
-    (1995),
-
-        v = gamma e cos a,   w = k a + gamma (cos a sin a / a) (a + h theta),
-
-    drives all three to zero (V = e^2/2 + (a^2 + h theta^2)/2 decreases), backing up when the
-    goal is behind. Unlike Table 1's law it needs no time-indexed h13 goal from psi(t), which
-    is noise near the target (psi = -atan(x / z) with x, z -> 0); h13 -> 0, h33 -> 1 alone
-    leaves a one-parameter family of poses. An error in ``d_over_nz`` only rescales e, so it
-    changes the speed, not the goal; one that slows it is corrected (:meth:`_use_scale`).
-    Continuity at a switch: an offset on (v, w) fades out over ``blend_s`` like the offsets of
-    the trackers.
-
-    A camera off the axle (``camera_offset = (l, s)``, the module docstring): H gives the
-    camera's pose in the target camera's frame, the law and the verdict are about the base,
-    and only the base is a unicycle (the camera also moves sideways, ``l w``). So the
-    observer's state is the BASE pose in the goal-base frame (origin at the goal base pose
-    ``(s, -l)``, heading 0; :func:`camera_to_goal_base`): it predicts with eq. 2 and is
-    corrected by H's camera pose converted to it, and the posture law and :meth:`at_goal` act
-    on it. The conversion is in metres (``l``, ``s``), so H's position is in metres of the
-    plane distance in use (:attr:`d`), and a new distance rescales the camera's position, not
-    the base's (:meth:`observe`).
-    """
-
-    def __init__(self, config: ControllerConfig, alpha_x: float,
-                 camera_offset: Offset = NO_OFFSET):
-        super().__init__(config, alpha_x, camera_offset)
-        self.u_offset = np.zeros(2)
-        self._obs: Optional[tuple[float, float, float]] = None
-        self._obs_t: Optional[float] = None
-        self._reverse = False
-        self.blend_s = config.pose_blend_s
-        self._focal_num = self._focal_den = 0.0
-        self._focal_latched = False
-        # d_pi / n_z in use: the configured prior, then the estimate from the commanded motion
-        # (core.scale): always with scale_online, else once it is scale_band farther (_use_scale)
-        self.d = config.d_over_nz
-        self._lead: Optional[tuple[float, float, float]] = None  # the pose at 'now'
-        self.scale = PlaneScaleEstimator(config.d_over_nz, offset=self.camera_offset)
-        self._scale_latched = config.scale_online
-        # the re-approach (:meth:`_update_via`): the distance behind the goal of the point
-        # the law drives to instead of the goal while backing off, None while the goal is
-        self.via_m: Optional[float] = None
-        self._via_since: Optional[float] = None
-        self._parked_since: Optional[float] = None
-        self.reapproaches = 0
-
-    def observe(self, t: float, m: Measurement, v: float, w: float,
-                structure: bool = False, timeline: Optional[CommandTimeline] = None) -> None:
-        """Pose observer: predict with the command in force (eq. 2), correct with H's pose.
-
-        ``structure``: the scene has depth off the plane (F explains clearly more matches
-        than H), so the epipoles are meaningful; in a planar scene F is degenerate.
-
-        The command is what the controller itself applied, not a measurement of motion, so
-        no ground truth enters; the correction gains (``pose_filter_xz``, ``pose_filter_phi``)
-        average the per-frame noise of the pose from H (a few cm laterally at sigma = 1 px)
-        without lagging behind the motion. Without a valid H it only predicts.
-
-        The state is the base pose in the goal-base frame (the class docstring): eq. 2 is the
-        base's kinematics exactly, H's camera pose is converted to it, and the plane-distance
-        estimate is fed the camera's position (what H measures) and the camera's
-        dead-reckoned motion (``w`` too: :meth:`core.scale.PlaneScaleEstimator.predict`).
-
-        ``timeline``: the commands with the times they act (``core.timeline``), where a
-        command acts later than its frame's stamp (a robot's clock). The prediction then
-        integrates each command from its own act time, not the last one over the whole frame
-        interval. Without it, ``(v, w)`` is in force since the last frame (lockstep). The
-        correction gains are per 10 Hz frame; at another rate they keep the balance between
-        the per-frame noise of H's pose and the drift of the prediction per second
-        (:func:`core.timeline.noise_gain_for`), not the decay per second (``gain_for``),
-        which at 0.75 Hz took 75 % of one frame's H pose.
-        """
-        self._lead = None
-        frame_dt = t - self._obs_t if self._obs_t is not None else math.nan
-        bridged = self._obs_t is not None and 0.0 < frame_dt <= MAX_PREDICT_S
-        if timeline is None:
-            if bridged and self._obs is not None:
-                self._obs = _unicycle(self._obs, v, w, frame_dt)
-            self.scale.predict(t, v, self._obs[2] if self._obs is not None else math.nan, w)
-        else:
-            pieces = timeline.pieces(self._obs_t, t) if bridged else [(t, 0.0, v, w)]
-            for t_end, dt, vi, wi in pieces:
-                if bridged and self._obs is not None:
-                    self._obs = _unicycle(self._obs, vi, wi, dt)
-                self.scale.predict(t_end, vi, self._obs[2] if self._obs is not None
-                                   else math.nan, wi)
-        self._obs_t = t
-        self._correct(t, m, structure, frame_dt)
-        self._update_via(t)
-
-    def _correct(self, t: float, m: Measurement, structure: bool, frame_dt: float) -> None:
-        """The observer's correction by this frame's H (:meth:`observe`)."""
-        c = self.cfg
-        off = self.camera_offset
-        if not m.h_valid:
-            return
-        self._update_focal(m)
-        meas = self._measure_pose(m, structure)  # the camera's, in the target camera's frame
-        if not all(math.isfinite(q) for q in meas):
-            return
-        if self._facing(m, SCALE_MAX_TILT):
-            d = self._use_scale(self.scale.update(t, (meas[0] / self.d, meas[1] / self.d)))
-            if d != self.d:  # the camera's position is in units of the scale in use
-                k = d / self.d
-                meas = (meas[0] * k, meas[1] * k, meas[2])
-                if self._obs is not None:  # rescale the camera's position, not the offset
-                    cx, cz, cp = goal_base_to_camera(self._obs, off)
-                    self._obs = camera_to_goal_base((cx * k, cz * k, cp), off)
-                self.d = d
-        meas = camera_to_goal_base(meas, off)
-        if self._obs is None:
-            self._obs = meas
-            return
-        x, z, phi = self._obs
-        dphi = wrap_angle(meas[2] - phi)
-        kx = noise_gain_for(c.pose_filter_xz, frame_dt)
-        kp = noise_gain_for(c.pose_filter_phi, frame_dt)
-        self._obs = (x + kx * (meas[0] - x), z + kx * (meas[1] - z), phi + kp * dphi)
-
-    def _update_via(self, t: float) -> None:
-        """Back off and re-approach when parked beside the goal (``reapproach_*``).
-
-        Inside the fade zone the posture law no longer steers toward the goal's bearing
-        (:meth:`_aicardi`), so a lateral residual left there stays: the law closes the
-        distance along the heading and stops beside the goal, the direction a nonholonomic
-        base cannot move. Parked so (the goal's distance along the heading closed to half
-        the position tolerance, within two fade distances, outside the tolerances) for
-        ``reapproach_after_s``, the law's goal becomes the point ``reapproach_e0`` fade
-        distances straight behind the goal (the goal heading): the robot backs to it, where
-        the goal's bearing is well measured again, and once within ``REAPPROACH_REACHED`` of
-        that distance from it (or after ``REAPPROACH_TIMEOUT_GAINS / pose_gamma`` seconds)
-        drives at the goal anew, with the lateral residual now a bearing the law corrects.
-        At most ``reapproach_max`` times a run. The verdict is on the goal throughout.
-        """
-        c = self.cfg
-        if c.reapproach_e0 <= 0 or self._obs is None:
-            return
-        x, z, phi = self._obs
-        if self.via_m is not None:
-            b = self.via_m
-            if (math.hypot(x, z + b) < REAPPROACH_REACHED * b
-                    or t - self._via_since > REAPPROACH_TIMEOUT_GAINS / c.pose_gamma):
-                self.via_m = self._via_since = self._parked_since = None
-            return
-        e = math.hypot(x, z)
-        along = x * math.sin(phi) - z * math.cos(phi)  # the goal's distance along the heading
-        outside = e >= c.converge_pose_m or abs(math.degrees(phi)) >= c.converge_phi_deg
-        if (outside and e < 2.0 * self.fade_m and abs(along) < 0.5 * c.converge_pose_m
-                and self.reapproaches < c.reapproach_max):
-            if self._parked_since is None:
-                self._parked_since = t
-            elif t - self._parked_since >= c.reapproach_after_s:
-                self.via_m = c.reapproach_e0 * self.fade_m
-                self._via_since = t
-                self.reapproaches += 1
-        else:
-            self._parked_since = None
-
-    def lead(self, t: float, now: float, timeline: CommandTimeline) -> None:
-        """The observed pose carried from the frame's stamp ``t`` to ``now``, when the next
-        command acts, with the commands already sent (``timeline``): the law and the verdict
-        act on it. On a robot that is the camera's delay plus the pipeline's compute; at
-        200 ms the robot otherwise drove on a pose 200 ms old and stopped 6 cm off."""
-        self._lead = None
-        if self._obs is None or not 0.0 < now - t <= MAX_PREDICT_S:
-            return
-        pose = self._obs
-        for _, dt, v, w in timeline.pieces(t, now):
-            pose = _unicycle(pose, v, w, dt)
-        self._lead = pose
-
-    def _use_scale(self, est: ScaleEstimate) -> float:
-        """The plane distance the observer uses, given the estimate from the commanded motion.
-
-        The posture law's speed is ``gamma e`` with ``e`` in units of the distance in use, so
-        a configured distance shorter than the truth slows the end phase by that factor, and
-        runs time out still closing in; a longer one speeds it up, which the law tolerates.
-        The estimate is used, then, once it puts the plane more than ``scale_band`` farther
-        than configured, and from then on (latched); nearer, the configured value stays.
-        Nearer is the side on which the learnt distance cost runs: in the rendered general
-        scene it learns the nearest objects, short of the configured distance, and the slower
-        end phase left runs parked beside the goal. ``scale_online`` uses the estimate on both
-        sides from the start. The figures: README, Results (the plane-distance rows).
-        """
-        if not self._scale_latched and (
-                abs(est.d_over_nz) > (1.0 + self.cfg.scale_band) * abs(self.cfg.d_over_nz)):
-            self._scale_latched = True
-        return est.d_over_nz if self._scale_latched else self.d
-
-    def _measure_pose(self, m: Measurement, structure: bool) -> tuple[float, float, float]:
-        """This frame's pose from H, with the heading taken where it is best measured.
-
-        H's own heading (``h31``, the perspective term) is its weakest element, and the lateral
-        position inherits its error times ``d_pi`` (``x n_z / d_pi = h13 / alpha - sin phi``:
-        1 deg is 14 cm at 8 m). So the heading comes instead from
-        - the epipoles, ``phi = atan(e_cx / alpha) - atan(e_tx / alpha)`` (eq. 3), while F is
-          valid, the scene has ``structure`` off the plane, and the goal is beyond
-          ``pose_phi_epipoles_m`` (blended in over one more such distance; nearer, the short
-          baseline makes the epipoles unstable, as the paper says);
-        - ``h13`` near the goal (``pose_phi_h13``): there ``h13 = alpha (sin phi + (x cos phi +
-          z sin phi) / (d_pi / n_z))`` is mostly rotation, the small translation term taken from
-          the observer; weight ``e0^2 / (e^2 + e0^2)`` with ``e0`` the fade distance
-          (:attr:`fade_m`).
-        Both sources are better conditioned than ``h31`` where they are used, so the lateral
-        position inherits a smaller heading error (README, Results: the synthetic sweep).
-
-        Returns the CAMERA's pose in the target camera's frame (metres of the distance in
-        use): the distances above are the camera's from the target camera, and the
-        translation term of ``h13`` is the camera's position, so the observer's base pose is
-        converted back to the camera's for it (:func:`goal_base_to_camera`).
-        """
-        c = self.cfg
-        a = self.law_alpha
-        x, z, phi = pose_from_homography(m.H, a, self.d)
-        if c.pose_phi_epipoles_m > 0 and m.f_valid and structure:
-            wgt = min(max(math.hypot(x, z) / c.pose_phi_epipoles_m - 1.0, 0.0), 1.0)
-            if wgt > 0:
-                phi += wgt * wrap_angle(math.atan(m.e_cx / a) - math.atan(m.e_tx / a) - phi)
-        if c.pose_phi_h13 and self._obs is not None:
-            ox, oz, op = goal_base_to_camera(self._obs, self.camera_offset)
-            e2, e02 = ox * ox + oz * oz, self.fade_m ** 2
-            s13 = m.h13 / a - (ox * math.cos(op) + oz * math.sin(op)) / self.d
-            phi += e02 / (e2 + e02) * wrap_angle(math.asin(min(max(s13, -1.0), 1.0)) - phi)
-        return pose_from_homography(m.H, a, self.d, phi=phi)
-
-    @staticmethod
-    def _facing(m: Measurement, limits: tuple[float, float]) -> bool:
-        """H's plane faces the target camera as eq. 9 assumes, to within ``limits`` of
-        :func:`core.models.plane_tilt`; True where F is degenerate (a planar scene: there H is
-        the scene), False where the views cannot tell (NaN)."""
-        return not m.f_valid or all(abs(q) <= lim for q, lim
-                                    in zip(plane_tilt(m.H, m.e_cx), limits))
-
-    def _update_focal(self, m: Measurement) -> None:
-        """Least-squares focal length from the valid H so far that are eq. 9's (``focal_online``).
-
-        The pose from H couples the lateral position to the heading through the focal length
-        (``x n_z / d_pi = h13 / alpha_x - sin(phi)``, ``sin(phi) = -alpha_x h31``): with
-        ``alpha_x`` 25 % off, a heading error reads as a lateral one and the posture law ends
-        at the wrong place or oscillates. Eq. 9 determines the focal length wherever
-        ``phi != 0`` (:func:`core.models.focal_evidence`), and the approach turns the robot
-        through tens of degrees. Eq. 9 is a plane facing the target camera (``n_x = 0``);
-        the H of a scene without one fits whichever surface the view holds, at an angle, and
-        read as eq. 9 it put a correct focal length 16-20 % long (README, Limitations). So
-        where F gives the epipole, a frame whose plane is seen turned away
-        (:func:`core.models.plane_tilt`, beyond ``FOCAL_MAX_TILT``) is no evidence, nor one
-        where the views cannot tell. A planar scene's F is degenerate: there H is the scene.
-        ``focal_prior`` is the weight of the configured value, in
-        units of ``g^4`` (one frame at ``phi`` = 28 deg weighs 0.05); the estimate stays
-        within a factor of 2 of it (every frame it averages does).
-
-        A frame that alone puts the focal length beyond a factor of 2 is skipped (a bad H
-        weighs most: its weight grows with its ``h31``). Until the evidence is
-        ``FOCAL_LATCH_EVIDENCE`` times the prior's weight, the configured value is used.
-
-        Then the estimate is used on the side where it is safe to be wrong. A true focal length
-        SHORTER than configured puts the observed pose's origin behind the robot and
-        destabilises the posture law near the goal; a longer one puts it ahead, which costs
-        little. Image noise alone biases the estimate by several per cent either way (the far
-        frames at large |phi| weigh most and fit worst, and the target image's noise is frozen
-        into every H). So a shorter estimate is used as it is (a correct camera read a little
-        short then looks a little long: the harmless side), a longer one only once it is more
-        than ``focal_band`` long, and from then on (latched). ``focal_band: 0`` always uses the
-        estimate. An estimate in use is shortened by up to ``focal_margin``
-        (:attr:`law_alpha`). The figures behind these choices are in the README's Results.
-        """
-        if not self.cfg.focal_online:
-            return
-        if not self._facing(m, FOCAL_MAX_TILT):
-            return  # H's plane is not eq. 9's, or the views cannot tell (NaN)
-        num, den = focal_evidence(m.H, self.alpha)
-        if not (math.isfinite(num) and math.isfinite(den) and den > 0):
-            return
-        if not 0.25 * den <= num <= 4.0 * den:
-            return  # this frame alone puts the focal length beyond 2x: a bad H, not evidence
-        self._focal_num += num
-        self._focal_den += den
-        p = self.cfg.focal_prior
-        if self._focal_den < FOCAL_LATCH_EVIDENCE * p:
-            return
-        # a weighted mean of per-frame ratios in [1/4, 4] and the prior's 1: within 2x
-        s = math.sqrt((self._focal_num + p) / (self._focal_den + p))
-        if s > 1.0 + self.cfg.focal_band:
-            self._focal_latched = True
-        self.focal_scale = s if self._focal_latched else min(s, 1.0)
-
-    @property
-    def fade_m(self) -> float:
-        """The distance (m, in the observer's units) within which the goal's bearing fades
-        out: ``pose_e0`` times the plane distance, the configured ``|d_over_nz|`` or the
-        learnt one in use (:meth:`_use_scale`) where that is farther.
-
-        The bearing fades because near the goal it is mostly noise, the noise of H's
-        translation ``t n_z / d_pi``, which the image sets. The observer's pose is in units
-        of the distance in use, so a zone fixed in those metres would move in true metres
-        with an error in it; relative to it the steering is the same whatever distance is
-        configured, and a learnt distance that replaces a short prior leaves the zone where
-        it was in true metres (relative to the prior, the zone halved at half the truth, and
-        runs parked with the heading off). A learnt distance nearer than configured
-        (``scale_online``) leaves the zone at the configured scene's: relative to it the zone
-        shrank, and runs parked beside the goal with the heading off too (README,
-        Limitations: near the goal; Results: the plane-distance rows).
-        """
-        return self.cfg.pose_e0 * max(abs(self.cfg.d_over_nz), abs(self.d))
-
-    def pose(self, m: Measurement) -> tuple[float, float, float]:
-        """The base pose in the goal-base frame: the observer's (carried to the time the
-        command acts, :meth:`lead`), else this frame's from H."""
-        if self._lead is not None:
-            return self._lead
-        if self._obs is not None:
-            return self._obs
-        return camera_to_goal_base(pose_from_homography(m.H, self.law_alpha, self.d),
-                                   self.camera_offset)
-
-    @property
-    def law_alpha(self) -> float:
-        """The focal length (pixels) the posture law reads H with: the value in use
-        (``focal_scale`` times the configured one), shortened by its distance from the
-        configured one, at most ``focal_margin``.
-
-        The law is stable with a focal length shorter than the true one and not with a longer
-        one (:meth:`_update_focal`), and an estimate's noise is a few per cent either way. An
-        estimate that says the calibration is off is used, so its noise lands on the unstable
-        side half the time; the margin keeps it on the stable side. The configured value, or
-        an estimate that agrees with it, is used as it is: a shortened correct focal length
-        slows the end phase and leaves lateral residuals of a few cm (README, Results).
-        """
-        s = self.focal_scale
-        return self.alpha * s * (1.0 - min(self.cfg.focal_margin, abs(s - 1.0)))
-
-    def polar(self, m: Measurement) -> tuple[float, float, dict]:
-        """(v, w) of the posture law at the observed pose, forward or reversing.
-
-        With the goal behind the robot (past it, or backed away from), the law runs on the
-        reversed robot: heading phi + pi, goal heading pi, i.e. the pose (-x, -z, phi) in the
-        goal frame turned by pi, with v reversed; a hysteresis on the goal's side keeps the
-        direction from chattering.
-        """
-        x, z, phi = self.pose(m)
-        if self.via_m is not None:  # backing off to re-approach (_update_via)
-            z += self.via_m
-        along = -(x * -math.sin(phi) + z * math.cos(phi))  # goal's distance along the heading
-        e = math.hypot(x, z)
-        lim = 0.2 * e
-        if self._reverse and along > lim:
-            self._reverse = False
-        elif not self._reverse and along < -lim:
-            self._reverse = True
-        if self._reverse:
-            v, w, info = self._aicardi(-x, -z, phi)
-            return -v, w, {**info, 'reverse': True}
-        v, w, info = self._aicardi(x, z, phi)
-        return v, w, {**info, 'reverse': False}
-
-    def _aicardi(self, x: float, z: float, phi: float) -> tuple[float, float, dict]:
-        c = self.cfg
-        e = math.hypot(x, z)
-        # unicycle frame: X = z (forward), Y = -x (left), heading phi; goal at the origin
-        theta = math.atan2(x, -z) if e > 0 else 0.0  # bearing of the goal from the robot
-        a = wrap_angle(theta - phi)
-        # v = gamma e cos(a) is the goal's distance along the heading: well conditioned at
-        # any e. The bearing is not: near the goal it is mostly noise, and a lateral residual
-        # there asks for a heading the robot cannot use (the goal beside it), so the steering
-        # fades it out (theta -> s theta): 'quartic' smoothly over about e0 (fade_m), 'hold'
-        # between 2 e0 and e0, holding the heading inside while v closes the
-        # distance along it (the rendered scene, whose H pose is noisier, needs the latter).
-        # (Within the hysteresis band of the direction the goal can be up to ~100 deg off the
-        # heading; the faded bearing is taken on the line through the goal, in (-pi/2, pi/2],
-        # so that a direction flip near the goal does not swing the steering by pi s.)
-        e0 = self.fade_m
-        if c.pose_fade == 'hold':  # 0 within e0, 1 beyond twice that
-            r = min(max(e / e0 - 1.0, 0.0), 1.0)
-            sw = r * r * (3.0 - 2.0 * r)
-        else:  # 'quartic': (e^2 / (e^2 + e0^2))^2
-            sw = (e * e / (e * e + e0 * e0)) ** 2
-        th_line = theta - math.pi if theta > math.pi / 2 else (
-            theta + math.pi if theta <= -math.pi / 2 else theta)
-        # The line's sign is undefined with the goal beside the robot (th_line -> +-pi/2):
-        # a robot parked with a lateral residual, its camera swinging ahead of and behind the
-        # goal as it turns, would flip th_s by pi sw and hunt in heading. Near the goal (sw
-        # small) the bearing is weighted by cos^2 th_line, which vanishes there; far away
-        # (sw -> 1) it is unchanged.
-        side = 1.0 - (1.0 - math.cos(th_line) ** 2) * (1.0 - sw)
-        th_s = sw * side * th_line
-        a_s = wrap_angle(th_s - phi)
-        sinc = math.sin(a_s) / a_s if abs(a_s) > 1e-9 else 1.0
-        v = c.pose_gamma * e * math.cos(a)
-        w = c.pose_k * a_s + c.pose_gamma * math.cos(a_s) * sinc * (a_s + c.pose_h * th_s)
-        return v, w, {'e': e, 'a': a, 'theta': theta}
-
-    def align(self, t: float, m: Measurement, v: float, w: float) -> None:
-        pv, pw, _ = self.polar(m)
-        off = np.array([v - pv, w - pw])
-        if np.isfinite(off).all():
-            self.u_offset = off
-        self.t_active = None
-        if self.traj is not None:
-            super().align(t, m, v, w)  # the h13/h33 goals of servo/state stay continuous
-
-    def compute(self, t: float, m: Measurement) -> tuple[float, float]:
-        pv, pw, _ = self.polar(m)
-        b, _ = self._blend(t)
-        if self.traj is not None:
-            self.nu(t, m)  # the Table 1 outputs and goals, reported on servo/state
-        return float(pv + b * self.u_offset[0]), float(pw + b * self.u_offset[1])
-
-    @property
-    def pose_estimate(self) -> Optional[tuple[float, float, float]]:
-        """The observer's pose (x, z, phi) of the BASE in the goal-base frame (m, m, rad):
-        the target frame for a camera on the axle, else the frame at the goal base pose
-        ``(s, -l)`` with the target camera's axes (the class docstring); None before H."""
-        return self._obs
-
-    def at_goal(self, tau: float, m: Measurement, scale: float = 1.0) -> bool:
-        """The observed base pose (from the images) within the convergence tolerances (times
-        ``scale``); the pose law needs no clock."""
-        if self._obs is None:
-            return False
-        x, z, phi = self._lead if self._lead is not None else self._obs
-        return bool(math.hypot(x, z) < scale * self.cfg.converge_pose_m
-                    and abs(math.degrees(phi)) < scale * self.cfg.converge_phi_deg)

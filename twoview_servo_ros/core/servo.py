@@ -103,7 +103,7 @@ class ServoLoop:
         the target camera's axes (``core.controllers.camera_to_goal_base``)."""
         if not self.started:
             return None
-        return self.ctrl.hom.pose_estimate
+        return self.ctrl.pose_estimate
 
     def step(self, g: TwoViewGeometry, now: Optional[float] = None
              ) -> tuple[float, float, dict, Optional[ServoOutput]]:

@@ -11,13 +11,14 @@ import functools
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
 from .controllers import (EPIPOLAR, HOMOGRAPHY, NO_MODEL, NO_OFFSET, ControllerConfig,
                           EpipolarController, HomographyController, Measurement, Offset,
-                          PoseHomographyController, check_offset, goal_base_to_camera)
+                          check_offset, goal_base_to_camera)
+from .endphase import PoseEndPhase
 from .geometry_types import TwoViewGeometry
 from .frames import Pose2D
 from .models import (epipoles, homography_elements, pose_from_homography,
@@ -209,6 +210,54 @@ RULES = {'inliers': InlierRule, 'parallax': ParallaxRule, 'epipole_jump': Epipol
 assert set(RULES) == set(POLICIES)
 
 
+class TieredVerdict:
+    """The converged verdict, in the tiers of ``VERDICT_TIERS``, on a law's measure and the
+    command (v, w) of each step: within a quarter of the tolerances for ``converge_hold_s``,
+    within half of them for 5 times that, or within the whole tolerances for 5 times that
+    while at rest (the mean command of the last ``REST_S``: ``REST_FRACTION``), each for at
+    least ``VERDICT_MIN_FRAMES`` frames (a slow camera's). A noise-free run stops at the
+    first tier; no tier needs ground truth. Once given, the verdict stays."""
+
+    def __init__(self, config: ControllerConfig) -> None:
+        self.cfg = config
+        self.converged = False
+        # since when the measure has been inside each of VERDICT_TIERS
+        self._inside_since: list[Optional[float]] = [None] * len(VERDICT_TIERS)
+        self._inside_frames = [0] * len(VERDICT_TIERS)  # frames inside since then
+        self._rest: deque = deque()  # (tau, dt, v dt, w dt) of the last REST_S: the rest test
+
+    def update(self, tau: float, v: float, w: float, live: bool,
+               at_goal: Callable[[float], bool]) -> bool:
+        """One step at servo time ``tau`` with the command (v, w); ``live``: the measure is
+        there to judge (the law in force, its model valid); ``at_goal(scale)``: the measure
+        within ``scale`` times the tolerances, asked only where a tier could count it. The
+        verdict so far."""
+        c = self.cfg
+        dt = 0.0 if not self._rest else min(max(tau - self._rest[-1][0], 0.0), 1.0)
+        self._rest.append((tau, dt, v * dt, w * dt))
+        while self._rest and self._rest[0][0] <= tau - REST_S:
+            self._rest.popleft()
+        # the mean command of the window (its first frame carries no interval) over REST_S
+        span = sum(q[1] for q in self._rest)
+        at_rest = span > 0 and (
+            abs(sum(q[2] for q in self._rest)) * REST_S / span
+            < REST_FRACTION * c.converge_pose_m
+            and abs(math.degrees(sum(q[3] for q in self._rest))) * REST_S / span
+            < REST_FRACTION * c.converge_phi_deg)
+        for i, (scale, holds, needs_rest) in enumerate(VERDICT_TIERS):
+            if live and (at_rest or not needs_rest) and at_goal(scale):
+                if self._inside_since[i] is None:
+                    self._inside_since[i] = tau
+                    self._inside_frames[i] = 0
+                self._inside_frames[i] += 1
+                if (tau - self._inside_since[i] >= holds * c.converge_hold_s
+                        and self._inside_frames[i] >= VERDICT_MIN_FRAMES):
+                    self.converged = True
+            elif not self.converged:
+                self._inside_since[i] = None
+        return self.converged
+
+
 class SwitchingController:
     """The two controllers of Table 1 combined by delta, continuous at every switch.
 
@@ -237,9 +286,13 @@ class SwitchingController:
 
     def reset(self) -> None:
         self.epi = EpipolarController(self.cfg, self.alpha, self.offset)
-        self.hom = (PoseHomographyController(self.cfg, self.alpha, self.offset)
-                    if self.cfg.homography_law == 'pose'
-                    else HomographyController(self.cfg, self.alpha, self.offset))
+        # homography_law 'pose': the end phase commands the robot while delta = 0, and Table
+        # 1's law beside it plans the h13/h33 goals of servo/state; 'paper': Table 1's alone
+        pose = self.cfg.homography_law == 'pose'
+        self.end_phase: Optional[PoseEndPhase] = (
+            PoseEndPhase(self.cfg, self.alpha, self.offset) if pose else None)
+        self.hom = HomographyController(self.cfg, self.alpha, self.offset,
+                                        blend_s=self.cfg.pose_blend_s if pose else None)
         self.delta = NO_MODEL
         self.t0: Optional[float] = None
         self.last_switch = -math.inf
@@ -254,13 +307,70 @@ class SwitchingController:
         self._act: Optional[float] = None
         self._last_m: Optional[Measurement] = None  # the last frame's, for tick()
         self._mf: Optional[dict] = None  # alpha-beta state per output: (value, rate, t)
-        self.converged = False
-        # since when the verdict's measure has been inside each of VERDICT_TIERS
-        self._inside_since: list[Optional[float]] = [None] * len(VERDICT_TIERS)
-        self._inside_frames = [0] * len(VERDICT_TIERS)  # frames inside since then
-        self._rest: deque = deque()  # (tau, dt, v dt, w dt) of the last REST_S: the rest test
+        self.verdict = TieredVerdict(self.cfg)
         self.switch_times: list[float] = []
         self._rule = RULES[self.policy.name](self.policy)  # the policy's rule, with its state
+
+    # ----------------------------------------------------------------- the laws in force
+    def _compute(self, delta: int, tau: float, m: Measurement) -> tuple[float, float]:
+        """(v, w) of the law ``delta`` (unsaturated): the end phase's where it stands in for
+        Table 1's homography law, whose outputs and goals are still brought to ``tau`` for
+        servo/state (its goals may re-plan on the way: ``HomographyController.nominal``)."""
+        if delta == EPIPOLAR:
+            return self.epi.compute(tau, m)
+        if self.end_phase is None:
+            return self.hom.compute(tau, m)
+        v, w = self.end_phase.compute(tau, m)
+        if self.hom.traj is not None:
+            self.hom.nu(tau, m)
+        return v, w
+
+    def _align(self, delta: int, tau: float, m: Measurement, v: float, w: float) -> None:
+        """Align the law ``delta`` to the command (v, w) in force (section 5's feedback);
+        beside the end phase Table 1's law too, so that the h13/h33 goals of servo/state
+        stay continuous."""
+        if delta == EPIPOLAR:
+            self.epi.align(tau, m, v, w)
+            return
+        if self.end_phase is not None:
+            self.end_phase.align(tau, m, v, w)
+            if self.hom.traj is None:
+                return
+        self.hom.align(tau, m, v, w)
+
+    @property
+    def converged(self) -> bool:
+        """The verdict (:class:`TieredVerdict`): given once, it stays."""
+        return self.verdict.converged
+
+    @property
+    def pose_estimate(self) -> Optional[tuple[float, float, float]]:
+        """The end phase's observed base pose (x, z, phi) in the goal-base frame (m, m, rad;
+        :attr:`core.endphase.PoseEndPhase.pose_estimate`); None before a valid H and with
+        Table 1's law, which keeps no pose."""
+        return self.end_phase.pose_estimate if self.end_phase is not None else None
+
+    @property
+    def reapproaches(self) -> int:
+        """The end phase's back-offs from beside the goal so far (0 with Table 1's law)."""
+        return self.end_phase.posture.reapproaches if self.end_phase is not None else 0
+
+    @property
+    def reapproaching(self) -> bool:
+        """The end phase is backing off to a point behind the goal (``reapproach_*``)."""
+        return self.end_phase is not None and self.end_phase.posture.via_m is not None
+
+    @property
+    def plane_d_over_nz(self) -> float:
+        """``d_pi / n_z`` in use (m): the end phase's (configured, or learnt once taken),
+        the configured one with Table 1's law."""
+        return self.end_phase.plane.d if self.end_phase is not None else self.cfg.d_over_nz
+
+    @property
+    def focal_scale(self) -> float:
+        """``alpha_true / alpha_x`` in use by the end phase (1 with Table 1's law, the
+        paper's)."""
+        return self.end_phase.focal.scale if self.end_phase is not None else 1.0
 
     # ----------------------------------------------------------------- measurement of psi
     def _psi(self, m: Measurement, delta: int) -> tuple[float, str]:
@@ -333,12 +443,13 @@ class SwitchingController:
         self._last_m = m if (m.f_valid or m.h_valid) else None
         self._rule.observe(t, m, g)
         self._update_rho(m)
-        # the epipoles mean something where the scene has depth off the plane; in a planar
-        # scene F is degenerate (observe() reads it only with H valid, so h_inliers > 0)
-        self.hom.observe(t, m, *self.last_cmd, structure=self._f_explains_more(g),
-                         timeline=self.timeline)
-        if self.timeline is not None:
-            self.hom.lead(t, act, self.timeline)
+        if self.end_phase is not None:
+            # the epipoles mean something where the scene has depth off the plane; in a planar
+            # scene F is degenerate (observe() reads it only with H valid, so h_inliers > 0)
+            self.end_phase.observe(t, m, *self.last_cmd, structure=self._f_explains_more(g),
+                                   timeline=self.timeline)
+            if self.timeline is not None:
+                self.end_phase.lead(t, act, self.timeline)
         # psi is measured with the source of the law in force (re-read after a switch below)
         self.hom.update_psi(t, *self._psi(m, self.delta))
         if self.t0 is None:
@@ -362,13 +473,15 @@ class SwitchingController:
                 self._start_homography(tau, m)
             if self.delta in (EPIPOLAR, HOMOGRAPHY):
                 # the new law is aligned to the command in force, then fades its offset
-                new.align(tau, m, *self.last_cmd)
+                self._align(delta, tau, m, *self.last_cmd)
                 self.switch_times.append(t)
             new.activate(tau)
+            if new is self.hom and self.end_phase is not None:
+                self.end_phase.activate(tau)
             self.delta = delta
             self.last_switch = tau
         active = self.epi if delta == EPIPOLAR else self.hom
-        v, w = active.compute(tau, m)
+        v, w = self._compute(delta, tau, m)
         if not (math.isfinite(v) and math.isfinite(w)):
             return self._stop(t, m, 'non-finite command from the active law')
         if self.limits is not None:
@@ -385,9 +498,9 @@ class SwitchingController:
         other = self.hom if delta == EPIPOLAR else self.epi
         other_ok = m.h_valid if delta == EPIPOLAR else m.f_valid
         if other.started and other_ok:
-            other.align(tau, m, v, w)
+            self._align(HOMOGRAPHY if delta == EPIPOLAR else EPIPOLAR, tau, m, v, w)
         self._update_convergence(tau, m, v, w)
-        phase = self._phase(tau, active)
+        phase = self._phase(tau, delta, active)
         if self.converged:
             v, w, phase = 0.0, 0.0, 'converged'
         if (self.policy.force_degeneracies and not self._rule.latches_on_jumps
@@ -421,13 +534,13 @@ class SwitchingController:
         frame's correction sees these commands from when they acted."""
         if (self.timeline is None or self._last_m is None or self.converged
                 or self.delta == NO_MODEL or self.t0 is None
-                or not isinstance(self.hom, PoseHomographyController)
-                or self.hom.pose_estimate is None or self._t_prev is None
+                or self.end_phase is None
+                or self.end_phase.pose_estimate is None or self._t_prev is None
                 or not now > (self._act_prev if self._act_prev is not None else self._t_prev)):
             return None
-        ref = Pose2D(*goal_base_to_camera(self.hom.pose_estimate, self.offset))
-        self.hom.lead(self._t_prev, now, self.timeline)
-        pose = self.hom.pose(self._last_m)
+        ref = Pose2D(*goal_base_to_camera(self.end_phase.pose_estimate, self.offset))
+        self.end_phase.lead(self._t_prev, now, self.timeline)
+        pose = self.end_phase.pose(self._last_m)
         cam = Pose2D(*goal_base_to_camera(pose, self.offset))
         m = Measurement(now, **{k: getattr(self._last_m, k)
                                 for k in ('e_cx', 'e_tx', 'h13', 'h33', 'H', 'f_valid',
@@ -440,12 +553,12 @@ class SwitchingController:
             (ec, et), (ec0, et0) = epipoles(cam, self.alpha), epipoles(ref, self.alpha)
             m.e_cx, m.e_tx = m.e_cx + ec - ec0, m.e_tx + et - et0
         if m.h_valid:
-            (h13, h33) = homography_elements(cam, self.hom.d, self.alpha)
-            (h130, h330) = homography_elements(ref, self.hom.d, self.alpha)
+            d = self.plane_d_over_nz
+            (h13, h33) = homography_elements(cam, d, self.alpha)
+            (h130, h330) = homography_elements(ref, d, self.alpha)
             m.h13, m.h33 = m.h13 + h13 - h130, m.h33 + h33 - h330
         tau = now - self.t0
-        active = self.epi if self.delta == EPIPOLAR else self.hom
-        v, w = active.compute(tau, m)
+        v, w = self._compute(self.delta, tau, m)
         if not (math.isfinite(v) and math.isfinite(w)):
             return None
         if self.limits is not None:
@@ -507,7 +620,7 @@ class SwitchingController:
         camera's distance from the target camera, which is what eq. 3's rho is)."""
         c = self.cfg
         if c.rho_mode == 'homography' and m.h_valid:  # 'constant': the law's own -rho
-            z = pose_from_homography(m.H, self.alpha, getattr(self.hom, 'd', c.d_over_nz))[1]
+            z = pose_from_homography(m.H, self.alpha, self.plane_d_over_nz)[1]
             if math.isfinite(z):
                 self.epi.rho = -max(abs(z), c.rho_min)
 
@@ -521,51 +634,26 @@ class SwitchingController:
             self.hom.start(tau, m, T1=0.0, T2=c.horizon_min_s)
 
     def _update_convergence(self, tau: float, m: Measurement, v: float, w: float) -> None:
-        """The verdict, in the tiers of ``VERDICT_TIERS``, on the homography law's own
-        measure (the observed pose, or h13 and h33 for Table 1's law) and the command (v, w)
-        of this step: within a quarter of the tolerances for ``converge_hold_s``, within
-        half of them for 5 times that, or within the whole tolerances for 5 times that while
-        at rest (the mean command of the last ``REST_S``: ``REST_FRACTION``), each for at
-        least ``VERDICT_MIN_FRAMES`` frames (a slow camera's). A noise-free run
-        stops at the first tier; no tier needs ground truth."""
-        c = self.cfg
-        live = self.delta == HOMOGRAPHY and m.h_valid
-        dt = 0.0 if not self._rest else min(max(tau - self._rest[-1][0], 0.0), 1.0)
-        self._rest.append((tau, dt, v * dt, w * dt))
-        while self._rest and self._rest[0][0] <= tau - REST_S:
-            self._rest.popleft()
-        # the mean command of the window (its first frame carries no interval) over REST_S
-        span = sum(q[1] for q in self._rest)
-        at_rest = span > 0 and (
-            abs(sum(q[2] for q in self._rest)) * REST_S / span
-            < REST_FRACTION * c.converge_pose_m
-            and abs(math.degrees(sum(q[3] for q in self._rest))) * REST_S / span
-            < REST_FRACTION * c.converge_phi_deg)
-        for i, (scale, holds, needs_rest) in enumerate(VERDICT_TIERS):
-            if live and (at_rest or not needs_rest) and self.hom.at_goal(tau, m, scale):
-                if self._inside_since[i] is None:
-                    self._inside_since[i] = tau
-                    self._inside_frames[i] = 0
-                self._inside_frames[i] += 1
-                if (tau - self._inside_since[i] >= holds * c.converge_hold_s
-                        and self._inside_frames[i] >= VERDICT_MIN_FRAMES):
-                    self.converged = True
-            elif not self.converged:
-                self._inside_since[i] = None
+        """The verdict (:class:`TieredVerdict`) on the homography law's own measure: the end
+        phase's observed pose, or h13 and h33 for Table 1's law; live only while that law is
+        in force with a valid H."""
+        law = self.end_phase if self.end_phase is not None else self.hom
+        self.verdict.update(tau, v, w, self.delta == HOMOGRAPHY and m.h_valid,
+                            lambda scale: law.at_goal(tau, m, scale))
 
-    def _phase(self, tau: float, active) -> str:
+    def _phase(self, tau: float, delta: int, active) -> str:
         tr = active.traj
         if tr is None:
             return 'idle'
-        if getattr(active, 'via_m', None) is not None:
-            return 'reapproach'  # backing off to re-approach (PoseHomographyController)
+        if delta == HOMOGRAPHY and self.reapproaching:
+            return 'reapproach'  # backing off to re-approach (core.endphase.posture)
         if tr.has_pre_phase and tau <= tr.t1:
             return 'pre_phase'
         return 'main' if tau <= tr.t2 else 'final'
 
     def _measured(self, m: Measurement) -> dict:
         return {'e_cx': m.e_cx, 'e_tx': m.e_tx, 'h13': m.h13, 'h33': m.h33,
-                'psi': self.hom.psi, 'focal_scale': self.hom.focal_scale}
+                'psi': self.hom.psi, 'focal_scale': self.focal_scale}
 
     def _desired(self, tau: float, m: Measurement) -> dict:
         out = {'e_cx_d': math.nan, 'e_tx_d': math.nan, 'h13_d': math.nan, 'h33_d': math.nan}

@@ -61,7 +61,7 @@ MUTANTS: tuple[Mutant, ...] = (
            'super().__init__((config.k_c, config.k_t), config.blend_s, camera_offset)',
            'super().__init__((-config.k_c, config.k_t), config.blend_s, camera_offset)',
            'the epipolar tracking gain k_c with the wrong sign (unstable e_cx error)'),
-    Mutant('gain_sign_pose_k', 'core/controllers.py',
+    Mutant('gain_sign_pose_k', 'core/endphase/posture.py',
            'w = c.pose_k * a_s + ',
            'w = -c.pose_k * a_s + ',
            "the posture law's bearing gain k with the wrong sign"),

@@ -297,7 +297,7 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
                          'min_matches': int(min(r.get('n_matches', 0) for r in rows)),
                          # back-offs from beside the goal (the posture law's re-approach)
                          'reapproaches': 0 if pipe is None else int(
-                             getattr(pipe.servo.ctrl.hom, 'reapproaches', 0)),
+                             pipe.servo.ctrl.reapproaches),
                          'world': 'sim'}).summary
     if settled is not None:
         # judged where the robot stands once every command has acted and the base is at
