@@ -34,7 +34,7 @@ GEOM = TwoViewGeometry(stamp=T0 * 1e-9, n_matches=9, F=np.ones((3, 3)) / 3, H=H_
                        h_residual_px=0.3, f_valid=True, h_valid=True, reason='ok')
 GEOM_BAD = TwoViewGeometry(stamp=T0 * 1e-9, n_matches=3, reason='too few matches')
 STATE = {'stamp': 1.0, 't_servo': 0.5, 'phase': 'pre', 'delta': 1, 'v': 0.1, 'w': 0.2,
-         'e_cx': -1.0}
+         'e_cx': -1.0, 'd_over_nz_est': -8.5}
 
 
 def padded_image() -> object:
@@ -101,6 +101,7 @@ def check_message(topic: str, msg: object) -> None:
     elif topic == '/servo/state':
         s = M.state_from_msg(msg)
         assert s['phase'] == 'pre' and s['e_cx'] == -1.0 and s['w'] == 0.2
+        assert s['d_over_nz_est'] == -8.5 and np.isnan(s['alpha_x_est'])  # not estimated
     else:
         raise AssertionError(topic)
     if hasattr(msg, 'header'):
@@ -209,6 +210,27 @@ def test_mcap_is_readable_by_the_mcap_library(tmp_path: Path) -> None:
     assert np.array_equal(c, CUR) and np.array_equal(s, SCORE)
     _, tw, _ = got['/cmd_vel_stamped']
     assert tw.twist.linear.x == 0.25 and tw.header.frame_id == 'base_link'
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_servo_state_of_older_layouts_reads_from_a_bag(tmp_path: Path, storage: str) -> None:
+    """A bag recorded with servo/state v1 or v2 (16 or 17 values): the fields they carry,
+    the end phase's estimates NaN."""
+    path = tmp_path / 'old'
+    with BagWriter(path, storage) as w:
+        w.add_topic('/servo/state', 'std_msgs/msg/Float64MultiArray')
+        for i, n in enumerate((16, 17)):
+            msg = M.state_to_msg(dict(STATE, end_reason='converged'))
+            msg.data = np.array(msg.data[:n], float)
+            msg.data[0] = 1 if n == 16 else 2
+            msg.layout.dim = msg.layout.dim[:n]
+            w.write('/servo/state', T0 + i, msg)
+    with BagReader(path) as r:
+        got = [M.state_from_msg(m.message) for m in r]
+    assert [s['end_reason'] for s in got] == ['', 'converged']
+    for s in got:
+        assert s['phase'] == 'pre' and s['e_cx'] == -1.0 and s['w'] == 0.2
+        assert np.isnan(s['d_over_nz_est']) and np.isnan(s['alpha_x_est'])
 
 
 def test_writer_leaves_nothing_on_error(tmp_path: Path) -> None:

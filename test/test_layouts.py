@@ -168,10 +168,11 @@ def test_geometry_encoder_validates_too() -> None:
     'delta': st.sampled_from([1, 0, -1]), 'phase': st.sampled_from(L.SERVO_PHASES),
     'e_cx': maybe_nan, 'e_tx': maybe_nan, 'e_cx_d': maybe_nan, 'e_tx_d': maybe_nan,
     'h13': maybe_nan, 'h33': maybe_nan, 'h13_d': maybe_nan, 'h33_d': maybe_nan,
-    'converged': st.booleans(), 'end_reason': st.sampled_from(('',) + END_REASONS)}))
+    'converged': st.booleans(), 'end_reason': st.sampled_from(('',) + END_REASONS),
+    'd_over_nz_est': maybe_nan, 'alpha_x_est': maybe_nan}))
 def test_state_round_trip(state: dict) -> None:
     a = L.state_to_array(state)
-    assert a.shape == (17,) and a[0] == L.SERVO_STATE_LAYOUT_VERSION == 2
+    assert a.shape == (19,) and a[0] == L.SERVO_STATE_LAYOUT_VERSION == 3
     back = L.state_from_array(a)
     assert back['phase'] == state['phase']
     assert back['phase_code'] == L.SERVO_PHASES.index(state['phase'])
@@ -184,16 +185,54 @@ def test_state_round_trip(state: dict) -> None:
                                 if state['end_reason'] else -1)
 
 
+def _older(version: int, n: int) -> tuple[dict, np.ndarray]:
+    """A state and the payload layout ``version`` wrote for it, its first ``n`` values, as
+    v1 and v2 bags hold them (written out by position here, not taken from the tables)."""
+    state = {'stamp': 2.0, 't_servo': 1.0, 'v': 0.1, 'w': 0.0, 'delta': 0, 'phase': 'final',
+             'e_cx': 3.5, 'h13': -1.25, 'h33_d': 1.0, 'converged': True,
+             'end_reason': 'converged', 'd_over_nz_est': -7.5, 'alpha_x_est': 560.0}
+    nan = math.nan
+    payload = [version, 2.0, 1.0, 3, 0, 3.5, nan, nan, nan, -1.25, nan, nan, 1.0, 0.1, 0.0,
+               1.0, END_REASONS.index('converged'), -7.5, 560.0]
+    return state, np.array(payload[:n], float)
+
+
 def test_state_version_1_still_decodes() -> None:
-    """Bags recorded before the end state (16 values, version 1) replay: end_code -1."""
-    a = L.state_to_array({'stamp': 2.0, 't_servo': 1.0, 'v': 0.1, 'w': 0.0, 'delta': 0,
-                          'phase': 'final', 'converged': True, 'end_reason': 'converged'})
-    v1 = a[:16].copy()
-    v1[0] = 1
+    """Bags recorded before the end state (16 values, version 1) replay: end_code -1, and
+    no estimates (NaN)."""
+    state, v1 = _older(1, 16)
     back = L.state_from_array(v1)
     assert back['end_code'] == -1 and back['end_reason'] == '' and back['converged'] is True
+    assert back['e_cx'] == 3.5 and back['h13'] == -1.25 and back['h33_d'] == 1.0
+    assert math.isnan(back['d_over_nz_est']) and math.isnan(back['alpha_x_est'])
+    assert set(back) == set(L.state_from_array(L.state_to_array(state)))
     with pytest.raises(ValueError, match='version 1 has 16 values, got 17'):
         L.state_from_array(np.append(v1, -1.0))
+
+
+def test_state_version_2_still_decodes() -> None:
+    """Bags recorded before the estimates (17 values, version 2) replay: their end_code
+    as it was, the plane distance and the focal length NaN."""
+    state, v2 = _older(2, 17)
+    back = L.state_from_array(v2)
+    assert back['end_code'] == END_REASONS.index('converged')
+    assert back['end_reason'] == 'converged' and back['v'] == 0.1 and back['h13'] == -1.25
+    assert math.isnan(back['d_over_nz_est']) and math.isnan(back['alpha_x_est'])
+    assert set(back) == set(L.state_from_array(L.state_to_array(state)))
+    with pytest.raises(ValueError, match='version 2 has 17 values, got 19'):
+        L.state_from_array(np.append(v2, [-7.5, 560.0]))
+    for bad in (len(END_REASONS), 0.5):
+        v2[16] = bad
+        with pytest.raises(ValueError, match='end_code'):
+            L.state_from_array(v2)
+
+
+def test_state_version_3_carries_the_estimates() -> None:
+    state, v3 = _older(3, 19)
+    back = L.state_from_array(v3)
+    assert back['d_over_nz_est'] == -7.5 and back['alpha_x_est'] == 560.0
+    assert list(L.SERVO_STATE_FIELDS[-2:]) == ['d_over_nz_est', 'alpha_x_est']
+    assert L.SERVO_STATE_LENS == {1: 16, 2: 17, 3: 19}
 
 
 def test_state_from_dataclass_and_defaults() -> None:
@@ -211,8 +250,9 @@ def test_state_from_dataclass_and_defaults() -> None:
     assert back['phase'] == 'tracking' and back['delta'] == 0 and back['h13'] == 3.0
     assert math.isnan(back['e_cx']) and back['converged'] is False
     dims = [d[0] for d in L.SERVO_STATE_DIMS]
-    assert dims == list(L.SERVO_STATE_FIELDS) and dims[4] == 'delta' and len(dims) == 17
+    assert dims == list(L.SERVO_STATE_FIELDS) and dims[4] == 'delta' and len(dims) == 19
     assert back['end_reason'] == '' and back['end_code'] == -1
+    assert math.isnan(back['d_over_nz_est']) and math.isnan(back['alpha_x_est'])
 
 
 @pytest.mark.parametrize('change,match', [
@@ -233,7 +273,7 @@ def test_state_rejections(change: dict, match: str) -> None:
 def test_state_decoder_rejections() -> None:
     a = L.state_to_array({'stamp': 1.0, 't_servo': 0.0, 'v': 0.0, 'w': 0.0, 'delta': 1,
                           'phase': 'pre'})
-    with pytest.raises(ValueError, match='17 values, got 16'):
+    with pytest.raises(ValueError, match='version 3 has 19 values, got 18'):
         L.state_from_array(a[:-1])
     b = a.copy()
     b[0] = 7

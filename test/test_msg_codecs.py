@@ -33,7 +33,7 @@ GEOM = TwoViewGeometry(stamp=12.25, n_matches=40, F=RNG.normal(size=(3, 3)), H=H
 GEOM_NONE = TwoViewGeometry(stamp=3.5, n_matches=4, reason='too few matches')
 STATE = {'stamp': 101.5, 't_servo': 2.25, 'phase': 'tracking', 'delta': 0, 'v': -0.125,
          'w': 0.0625, 'e_cx': -3.0, 'h13': 0.01, 'h33': 0.98, 'converged': False,
-         'reason': 'policy: homography'}
+         'd_over_nz_est': -7.75, 'alpha_x_est': 548.5, 'reason': 'policy: homography'}
 STATE_END = dict(STATE, phase='stopped', delta=-1, v=0.0, w=0.0, end_reason='target_lost',
                  reason='no valid model: too few matches')
 STATE_NO_REASON = {k: v for k, v in STATE.items() if k != 'reason'}
@@ -141,6 +141,25 @@ def test_codec_gives_the_same_message_and_values_through_rclpy_and_rosbags(case:
         assert C.header_stamp_ns(ros) == M.header_stamp_ns(bag)
 
 
+def test_a_state_of_layout_v1_or_v2_decodes_through_both_libraries() -> None:
+    """Messages as servo/state v1 and v2 wrote them (16 and 17 values, their labels): the
+    fields they carry, the end phase's estimates NaN (and v1's end_code -1)."""
+    for mod in (C, M):
+        for version, n in ((1, 16), (2, 17)):
+            msg = mod.state_to_msg(STATE_END)
+            payload = np.array(msg.data, float)[:n]
+            payload[0] = version
+            msg.data = mod.CODECS.types.float64_seq(payload)
+            msg.layout.dim = list(msg.layout.dim[:n]) + [
+                d for d in msg.layout.dim if d.label.startswith(layouts.REASON_PREFIX)]
+            got = mod.state_from_msg(msg)
+            want = {k: v for k, v in STATE_END.items()
+                    if k not in ('d_over_nz_est', 'alpha_x_est', 'end_reason')}
+            assert_same(got, want, f'{mod.__name__} v{version}')
+            assert math.isnan(got['d_over_nz_est']) and math.isnan(got['alpha_x_est'])
+            assert got['end_reason'] == ('' if version == 1 else 'target_lost')
+
+
 def test_both_modules_bind_every_codec_of_the_one_table() -> None:
     public = {n for n, _ in inspect.getmembers(msg_codecs.Codecs, inspect.isfunction)
               if not n.startswith('_')}
@@ -194,6 +213,7 @@ def test_nan_velocities_never_become_a_twist() -> None:
 def test_delta_codes_and_phase_names_are_the_core_ones() -> None:
     assert (layouts.DELTA_EPIPOLAR, layouts.DELTA_HOMOGRAPHY, layouts.DELTA_NONE) == \
         (EPIPOLAR, HOMOGRAPHY, NO_MODEL) == (1, 0, -1)  # the paper's delta
-    # the wire codes of servo/state v2 (phase_code = index): pinned, a reorder breaks bags
+    # the wire codes of servo/state, every version (phase_code = index): pinned, a reorder
+    # breaks bags
     assert layouts.SERVO_PHASES == ('idle', 'pre', 'tracking', 'final', 'stopped', 'reapproach')
     assert set(PHASES.values()) == set(layouts.SERVO_PHASES)

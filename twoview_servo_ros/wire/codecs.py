@@ -221,8 +221,9 @@ class Codecs:
         return self._multiarray(layouts.state_to_array(state), layouts.state_dims(reason))
 
     def state_from_msg(self, msg: Any) -> dict[str, Any]:
-        """Float64MultiArray (servo state layout v2 or v1) -> dict (see
-        ``layouts.state_from_array``) with ``reason`` ('' when the message carries none)."""
+        """Float64MultiArray (servo state layout v3, or v2 or v1 of older bags) -> dict of the
+        v3 fields (see ``layouts.state_from_array``: an older version's missing ones NaN)
+        with ``reason`` ('' when the message carries none)."""
         data, reason = self._payload(msg)
         out = layouts.state_from_array(data)
         out['reason'] = reason

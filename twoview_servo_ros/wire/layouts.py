@@ -28,15 +28,24 @@ two_view/matches, sensor_msgs/PointCloud2: one point per match, float32 fields `
   larger point_step. The pixels are RAW: as the camera delivered the image (distorted, in the
   tilted camera), so a bag replays through any lens and mount the replay is told.
 
-servo/state, std_msgs/Float64MultiArray, ``SERVO_STATE_LAYOUT_VERSION`` = 2, 17 float64::
+servo/state, std_msgs/Float64MultiArray, ``SERVO_STATE_LAYOUT_VERSION`` = 3, 19 float64::
 
     [0] version  [1] stamp  [2] t_servo  [3] phase_code  [4] delta  [5] e_cx  [6] e_tx
     [7] e_cx_d  [8] e_tx_d  [9] h13  [10] h33  [11] h13_d  [12] h33_d  [13] v  [14] w
-    [15] converged  [16] end_code
+    [15] converged  [16] end_code  [17] d_over_nz_est  [18] alpha_x_est
 
   ``end_code``: -1 while the servo runs (or has not started), else the index in
   ``core.outcome.END_REASONS`` of how it ended (converged, target_lost, no_model, ...).
-  Version 1 (16 float64, no ``end_code``) still decodes, with ``end_code`` -1.
+  ``d_over_nz_est``: the plane distance ``d_pi / n_z`` (m; negative for a plane ahead
+  facing the target camera) that the pose-based end phase learns from the commanded motion
+  (``core.endphase.plane``), whether it is in use yet or not, to compare with the
+  configured ``controller.d_over_nz``; ``alpha_x_est``: the end phase's estimate of the
+  focal length (pixels, ``core.endphase.focal``), to compare with ``camera.alpha_x``. Both
+  are NaN where unknown: before the robot has moved between frames that are evidence,
+  before the focal estimate has evidence enough to be used (or with ``focal_online`` off),
+  with Table 1's homography law (``homography_law: paper``: no end phase), before the start.
+  Older versions still decode, the fields they lack as NaN (``end_code`` -1): version 2
+  (17 float64, without the two estimates) and version 1 (16, without ``end_code`` too).
 
   ``delta``: 1 epipolar, 0 homography, -1 none (the paper's switching variable);
   ``phase_code`` indexes ``SERVO_PHASES``; measured and desired outputs may be NaN.
@@ -284,13 +293,20 @@ def geometry_from_array(a: Any, reason: str = '') -> TwoViewGeometry:
 # ----------------------------------------------------------------------------------------------
 # Servo state (servo/state)
 
-SERVO_STATE_LAYOUT_VERSION = 2
+SERVO_STATE_LAYOUT_VERSION = 3
 SERVO_STATE_FIELDS: tuple[str, ...] = (
     'version', 'stamp', 't_servo', 'phase_code', 'delta', 'e_cx', 'e_tx', 'e_cx_d', 'e_tx_d',
     'h13', 'h33', 'h13_d', 'h33_d', 'v', 'w', 'converged', 'end_code',
+    'd_over_nz_est', 'alpha_x_est',
 )
-SERVO_STATE_LEN = len(SERVO_STATE_FIELDS)  # 17
-SERVO_STATE_V1_LEN = 16  # version 1: no end_code
+SERVO_STATE_LEN = len(SERVO_STATE_FIELDS)  # 19
+# Every version's fields are the first ones of SERVO_STATE_FIELDS: version -> their number
+SERVO_STATE_LENS: dict[int, int] = {1: 16, 2: 17, SERVO_STATE_LAYOUT_VERSION: SERVO_STATE_LEN}
+SERVO_STATE_V1_LEN = SERVO_STATE_LENS[1]  # version 1: no end_code
+SERVO_STATE_V2_LEN = SERVO_STATE_LENS[2]  # version 2: no d_over_nz_est, alpha_x_est
+# what an older version's missing fields decode as: not ended, not estimated
+_STATE_ADDED = {'end_code': -1.0, 'd_over_nz_est': math.nan, 'alpha_x_est': math.nan}
+assert tuple(_STATE_ADDED) == SERVO_STATE_FIELDS[SERVO_STATE_V1_LEN:]
 SERVO_STATE_DIMS: tuple[Dim, ...] = _dims([(f, 1) for f in SERVO_STATE_FIELDS])
 
 
@@ -314,7 +330,8 @@ SERVO_PHASES: tuple[str, ...] = tuple(dict.fromkeys(_SERVO_PHASE_OF.values()))
 # ``delta``, the paper's switching variable, as the controller defines it
 DELTA_EPIPOLAR, DELTA_HOMOGRAPHY, DELTA_NONE = EPIPOLAR, HOMOGRAPHY, NO_MODEL
 _REQUIRED_FINITE = ('stamp', 't_servo', 'v', 'w')
-_OPTIONAL_NAN = ('e_cx', 'e_tx', 'e_cx_d', 'e_tx_d', 'h13', 'h33', 'h13_d', 'h33_d')
+_OPTIONAL_NAN = ('e_cx', 'e_tx', 'e_cx_d', 'e_tx_d', 'h13', 'h33', 'h13_d', 'h33_d',
+                 'd_over_nz_est', 'alpha_x_est')
 
 
 def phase_code(phase: str | int) -> int:
@@ -336,11 +353,13 @@ def _state_get(state: Any, name: str, default: Any) -> Any:
 
 
 def state_to_array(state: Mapping[str, Any] | Any) -> np.ndarray:
-    """Servo state (a mapping or an object with the field attributes) -> float64 (16,).
+    """Servo state (a mapping or an object with the field attributes) -> float64 (19,) of
+    the current layout version.
 
     Required: ``stamp``, ``t_servo``, ``v``, ``w``, ``delta`` and ``phase`` (a name of
-    ``SERVO_PHASES``) or ``phase_code``. The outputs default to NaN, ``converged`` to False,
-    ``end_reason`` (a name of ``core.outcome.END_REASONS``, or '' while running) to ''.
+    ``SERVO_PHASES``) or ``phase_code``. The outputs and the estimates default to NaN,
+    ``converged`` to False, ``end_reason`` (a name of ``core.outcome.END_REASONS``, or ''
+    while running) to ''.
     """
     if dataclasses.is_dataclass(state) and not isinstance(state, type):
         state = dataclasses.asdict(state)
@@ -374,6 +393,7 @@ def end_code(reason: str) -> int:
 
 
 def _check_state(a: np.ndarray) -> None:
+    """The rules of a full-length state array (an older version's padded first)."""
     for name in _REQUIRED_FINITE:
         val = a[SERVO_STATE_FIELDS.index(name)]
         if not math.isfinite(val):
@@ -384,27 +404,28 @@ def _check_state(a: np.ndarray) -> None:
                          f'(none), got {delta!r}')
     phase_code(a[SERVO_STATE_FIELDS.index('phase_code')])
     _flag(a[SERVO_STATE_FIELDS.index('converged')], 'converged')
-    if len(a) > SERVO_STATE_FIELDS.index('end_code'):
-        code = a[SERVO_STATE_FIELDS.index('end_code')]
-        if not (math.isfinite(code) and int(code) == code and -1 <= code < len(END_REASONS)):
-            raise ValueError(f'servo state: end_code must be -1 or an index of {END_REASONS}, '
-                             f'got {code!r}')
+    code = a[SERVO_STATE_FIELDS.index('end_code')]
+    if not (math.isfinite(code) and int(code) == code and -1 <= code < len(END_REASONS)):
+        raise ValueError(f'servo state: end_code must be -1 or an index of {END_REASONS}, '
+                         f'got {code!r}')
 
 
 def state_from_array(a: Any) -> dict[str, Any]:
-    """Float64 (17,) of layout version 2 (or (16,) of version 1) -> dict of the fields
-    (without ``version``).
+    """Float64 (19,) of layout version 3, or (17,) of version 2 or (16,) of version 1 ->
+    dict of all the current version's fields (without ``version``), those an older version
+    lacks as ``_STATE_ADDED`` says (NaN, ``end_code`` -1).
 
     Adds ``phase`` (the name) and ``end_reason`` ('' while running); ``phase_code``, ``delta``
     and ``end_code`` are ints, ``converged`` a bool.
     """
     arr = np.asarray(a, dtype=np.float64).reshape(-1)
-    if arr.size and arr[0] == 1:  # version 1: the same fields without end_code
-        _check_len(arr, SERVO_STATE_V1_LEN, 1, 'servo state')
-        arr = np.append(arr, -1.0)
-    else:
+    version = next((v for v in SERVO_STATE_LENS if arr.size and arr[0] == v), None)
+    if version is None:
         _check_version(arr, SERVO_STATE_LAYOUT_VERSION, 'servo state')
-        _check_len(arr, SERVO_STATE_LEN, SERVO_STATE_LAYOUT_VERSION, 'servo state')
+    n = SERVO_STATE_LENS[version]
+    _check_len(arr, n, version, 'servo state')
+    if n < SERVO_STATE_LEN:  # an older version: the fields it lacks, as not known
+        arr = np.concatenate([arr, [_STATE_ADDED[f] for f in SERVO_STATE_FIELDS[n:]]])
     _check_state(arr)
     out: dict[str, Any] = {name: float(arr[i]) for i, name in enumerate(SERVO_STATE_FIELDS)}
     del out['version']
