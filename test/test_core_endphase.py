@@ -357,3 +357,38 @@ def test_tiered_verdict_alone():
         k += 1
     assert 2.0 - 1e-9 <= 0.1 * k < 2.2
     assert v.update(5.0, 1.0, 0.0, True, lambda scale: False)  # it stays
+
+
+# ------------------------------------------------------------------ on servo/state
+def _servo_states(config, seconds=20.0):
+    """servo/state records of a ServoLoop (homography law alone) fed the exact views of the
+    plane 8 m ahead while the robot follows its commands, the last encoded and decoded."""
+    from twoview_servo_ros.core.geometry_types import TwoViewGeometry
+    from twoview_servo_ros.core.servo import ServoLoop
+    from twoview_servo_ros.wire import layouts
+    loop = ServoLoop(config, PolicyConfig(name='homography'), A)
+    states = [loop.state(0.0, None, 0.0, 0.0)]  # before the start
+    loop.start()
+    pose = P(-1.5, -6.0, 30.0)  # turned: eq. 9 tells the focal length (phi != 0)
+    for k in range(int(seconds * 10)):
+        t = 0.1 * k
+        H = homography(pose, FACING, 8.0, A)
+        g = TwoViewGeometry(stamp=t, n_matches=200, e_cx=math.nan, e_tx=math.nan, H=H,
+                            f_valid=False, h_valid=True, f_inliers=0, h_inliers=200)
+        v, w, state, _ = loop.step(g)
+        states.append(state)
+        pose = unicycle_step(pose, v, w, 0.1)
+    return states, layouts.state_from_array(layouts.state_to_array(states[-1]))
+
+
+def test_servo_state_shows_the_learnt_plane_distance_and_focal_length():
+    """A prior half the truth: servo/state shows the plane distance learnt (8 m) and the
+    focal length estimated (the true one); NaN before the start and before any evidence;
+    with Table 1's law, which learns neither, NaN throughout."""
+    states, wire = _servo_states(dataclasses.replace(ControllerConfig(), d_over_nz=-4.0))
+    assert math.isnan(states[0]['d_over_nz_est']) and math.isnan(states[0]['alpha_x_est'])
+    assert math.isnan(states[1]['d_over_nz_est'])  # one frame: no motion yet
+    assert wire['d_over_nz_est'] == pytest.approx(-8.0, rel=0.02)
+    assert wire['alpha_x_est'] == pytest.approx(A, rel=0.01)
+    _, paper = _servo_states(ControllerConfig(homography_law='paper'), seconds=3.0)
+    assert math.isnan(paper['d_over_nz_est']) and math.isnan(paper['alpha_x_est'])

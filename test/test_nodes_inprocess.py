@@ -26,6 +26,7 @@ from twoview_servo_ros.nodes.controller_node import ControllerNode  # noqa: E402
 from twoview_servo_ros.nodes.estimator_node import EstimatorNode  # noqa: E402
 from twoview_servo_ros.nodes.matcher_node import MatcherNode  # noqa: E402
 from twoview_servo_ros.experiments.sim_run import trigger_reply
+from twoview_servo_ros.wire import layouts
 
 DOMAIN_ID = 101
 CAM = PinholeCamera.from_fov(60.0, 640, 480)
@@ -360,9 +361,13 @@ def test_lost_target_stops_reports_and_resumes():
     rclpy.init(context=c, domain_id=LOST_TARGET_DOMAIN_ID)
     ex, matcher, estimator, controller, probe = make_pipeline(c)
     states = []  # (arrival, state)
-    probe.node.create_subscription(
-        Float64MultiArray, 'servo/state',
-        lambda m: states.append((time.monotonic(), conv.state_from_msg(m))), 100)
+    wire = []  # (layout version, number of values) of each servo/state message
+
+    def on_state(m):
+        wire.append((m.data[0], len(m.data)))
+        states.append((time.monotonic(), conv.state_from_msg(m)))
+
+    probe.node.create_subscription(Float64MultiArray, 'servo/state', on_state, 100)
     grey = np.full((480, 640, 3), 128, np.uint8)
 
     def feed(img, cond, timeout_s):
@@ -391,6 +396,9 @@ def test_lost_target_stops_reports_and_resumes():
         # moving, and a servo/state heard (its subscription may match after cmd_vel's)
         feed(cur, lambda s: moving(s) and bool(states), 15.0)
         assert states[-1][1]['delta'] >= 0, states[-1]
+        # the current layout, with the end phase's estimates (NaN until it has learnt)
+        assert set(wire) == {(layouts.SERVO_STATE_LAYOUT_VERSION, layouts.SERVO_STATE_LEN)}
+        assert all(math.isnan(s['d_over_nz_est']) or s['d_over_nz_est'] < 0 for _, s in states)
         # the target leaves the view
         lost = feed(grey, answered, 10.0)
         t_first, first = next((t, s) for t, s in states if s['stamp'] >= lost)

@@ -140,10 +140,14 @@ class ServoLoop:
         if out is not None:
             s.update(out.measured)
             s.update(out.desired)
+            s.update(out.estimates)
             s['delta'] = int(out.delta)
             s['phase'] = PHASES.get(out.phase, 'tracking')
             s['converged'] = bool(out.converged)
-        elif self.end_reason or (not self.started and t0 is not None):
-            s['phase'] = 'final' if self.end_reason == 'converged' else 'stopped'
+        else:
+            # after the end (or a stop) the run's estimates stay on view; NaN before a start
+            s.update(self.ctrl.estimates)
+            if self.end_reason or (not self.started and t0 is not None):
+                s['phase'] = 'final' if self.end_reason == 'converged' else 'stopped'
         return {k: (math.nan if isinstance(x, float) and not math.isfinite(x)
                     and k not in REQUIRED_FINITE else x) for k, x in s.items()}

@@ -85,7 +85,8 @@ class PolicyConfig:
 @dataclass
 class ServoOutput:
     """One control step: the command (saturated to the limits, when the controller has
-    them) and the state for servo/state."""
+    them) and the state for servo/state; ``estimates``: what the end phase has learnt
+    (:attr:`SwitchingController.estimates`)."""
 
     v: float
     w: float
@@ -96,6 +97,7 @@ class ServoOutput:
     measured: dict = field(default_factory=dict)
     desired: dict = field(default_factory=dict)
     reason: str = ''
+    estimates: dict = field(default_factory=dict)
 
 
 def explains_more(f_inliers: float, h_inliers: float, margin: float) -> bool:
@@ -367,6 +369,17 @@ class SwitchingController:
         return self.end_phase.plane.d if self.end_phase is not None else self.cfg.d_over_nz
 
     @property
+    def estimates(self) -> dict:
+        """What the end phase has learnt, for servo/state (``wire.layouts``, version 3):
+        ``d_over_nz_est``, the plane distance from the commanded motion (m), whether in use
+        or not, and ``alpha_x_est``, the focal-length estimate (px); NaN where unknown (no
+        evidence yet, ``focal_online`` off, or Table 1's law, which learns neither)."""
+        e = self.end_phase
+        if e is None:
+            return {'d_over_nz_est': math.nan, 'alpha_x_est': math.nan}
+        return {'d_over_nz_est': e.plane.learnt, 'alpha_x_est': self.alpha * e.focal.estimate}
+
+    @property
     def focal_scale(self) -> float:
         """``alpha_true / alpha_x`` in use by the end phase (1 with Table 1's law, the
         paper's)."""
@@ -511,7 +524,7 @@ class SwitchingController:
             self.latched_homography = True
         self._sent(t, act, v, w)
         return ServoOutput(v, w, delta, phase, self.converged, t, self._measured(m),
-                           self._desired(tau, m), why)
+                           self._desired(tau, m), why, self.estimates)
 
     def tick(self, now: float) -> Optional[tuple[float, float]]:
         """A command between two frames, at ``now``, from the observer's prediction: for a
@@ -670,7 +683,7 @@ class SwitchingController:
         self._t_prev = t
         phase = 'converged' if self.converged else 'stopped'
         return ServoOutput(0.0, 0.0, NO_MODEL, phase, self.converged, t, self._measured(m),
-                           {}, reason)
+                           {}, reason, self.estimates)
 
 
 def schedule_policy(times: Sequence[float], start: int = EPIPOLAR) -> PolicyConfig:

@@ -328,7 +328,9 @@ def recorded_commands(rec: Recorded) -> dict[int, dict]:
 
 
 def agreement(replayed: Sequence[ReplayedFrame], recorded: Mapping[int, dict]) -> dict:
-    """Return max |dv|, |dw| and RMS over the frames both answered, max |d| of the outputs."""
+    """Return max |dv|, |dw| and RMS over the frames both answered, max |d| of the outputs
+    and of the end phase's estimates (servo/state v3), and how often one side of each is
+    finite where the other is not (not for the estimates of an older bag, which has none)."""
     pairs = [(f, recorded[f.stamp_ns]) for f in replayed if f.stamp_ns in recorded]
     res: dict[str, Any] = {'frames_replayed': len(replayed), 'frames_compared': len(pairs)}
     if not pairs:
@@ -337,11 +339,13 @@ def agreement(replayed: Sequence[ReplayedFrame], recorded: Mapping[int, dict]) -
     dw = np.array([f.w - r['w'] for f, r in pairs])
     res.update(max_abs_dv=float(np.max(np.abs(dv))), max_abs_dw=float(np.max(np.abs(dw))),
                rms_dv=float(np.sqrt(np.mean(dv ** 2))), rms_dw=float(np.sqrt(np.mean(dw ** 2))))
-    for k in ('e_cx', 'e_tx', 'h13', 'h33'):
+    for k in ('e_cx', 'e_tx', 'h13', 'h33', 'd_over_nz_est', 'alpha_x_est'):
         a = np.array([f.state.get(k, math.nan) for f, _ in pairs], float)
         b = np.array([r.get(k, math.nan) for _, r in pairs], float)
         both = np.isfinite(a) & np.isfinite(b)
         res[f'max_abs_d{k}'] = float(np.max(np.abs(a[both] - b[both]))) if both.any() else None
+        if k.endswith('_est') and not np.isfinite(b).any():
+            continue  # a bag of servo/state v2 or older: no estimates to compare with
         res[f'{k}_finite_mismatch'] = int(np.sum(np.isfinite(a) != np.isfinite(b)))
     return res
 

@@ -405,7 +405,7 @@ def build_rows(states: list[dict], odom: dict[int, Pose2D],
             continue
         r = {k: s[k] for k in ('t_servo', 'delta', 'e_cx', 'e_tx', 'e_cx_d', 'e_tx_d', 'h13',
                                'h33', 'h13_d', 'h33_d', 'v', 'w', 'converged', 'phase',
-                               'stamp')}
+                               'stamp', 'd_over_nz_est', 'alpha_x_est')}
         r['t'] = r.pop('t_servo')
         r['x'], r['z'], r['phi'] = pose.x, pose.z, pose.phi
         if health and ns in health:

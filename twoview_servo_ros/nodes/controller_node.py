@@ -3,7 +3,9 @@
 Inputs (the honesty rule): ``two_view/geometry`` and ``camera/camera_info`` (for alpha_x only,
 the ``camera.alpha_x`` parameter until it arrives). Never odom or any ground truth.
 Outputs: ``cmd_vel`` (Twist, or TwistStamped when ``use_stamped``) and ``servo/state``
-(``layouts`` servo-state layout v1), one of each per geometry message.
+(the servo-state layout of ``wire.layouts``, its current version: with the plane distance and
+the focal length the end phase has learnt, for a user tuning ``controller.d_over_nz`` and
+``camera.alpha_x``), one of each per geometry message.
 
 - Servo time is the geometry's source stamp (the image stamp, seconds), so a lockstep
   simulation is deterministic; ``t_servo`` in servo/state is that time minus the stamp of the
