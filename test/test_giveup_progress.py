@@ -53,7 +53,7 @@ def servo_run(frames, give_up_s=1.0, abort_at=None):
     def step(stamp, g, now):
         has_model, converged = next(answers)
         return SimpleNamespace(converged=converged, v=0.1, w=0.0, delta=0 if has_model else -1,
-                               measured={}, desired={}, phase='main')
+                               measured={}, desired={}, estimates={}, phase='main')
 
     loop.ctrl.step = step
     reasons = []
