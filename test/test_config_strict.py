@@ -165,11 +165,11 @@ def test_the_schema_agrees_with_what_the_nodes_declare(ros_context):
 
 def test_sim_gives_the_nodes_the_defaults_then_the_overlay(tmp_path):
     import argparse
-    from twoview_servo_ros.experiments import sim_run
+    from twoview_servo_ros.processes import launcher
     overlay = write(tmp_path, '/**:\n  ros__parameters:\n    controller:\n      k_c: 0.3\n')
     args = argparse.Namespace(start=[1.0, -3.0, 0.0], lockstep_timeout=5.0, scene='mixed',
                               seed=0, controller='switching')
-    for cmd in sim_run.node_commands(args, str(overlay)).values():
+    for cmd in launcher.node_commands(args, str(overlay)).values():
         files = [cmd[i + 1] for i, a in enumerate(cmd) if a == '--params-file']
         assert files == [str(params.default_params_path()), str(overlay)]
 

@@ -16,7 +16,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from twoview_servo_ros.processes import graph
 from twoview_servo_ros.wire.layouts import parse_trigger_message
-from twoview_servo_ros.experiments.sim_run import trigger_reply
+from twoview_servo_ros.experiments.evaluator import trigger_reply
 
 DOMAIN_ID = 102
 SIGINT_DOMAIN_ID = 161  # the driving-controller SIGINT test, its own graph

@@ -204,10 +204,10 @@ def test_spec_command_lines():
 def test_twoview_servo_sim_starts_the_sim_graph(tmp_path):
     import argparse
 
-    from twoview_servo_ros.experiments import sim_run
+    from twoview_servo_ros.processes import launcher
     args = argparse.Namespace(start=[1.0, -3.0, 0.0], lockstep_timeout=5.0, scene='mixed',
                               seed=0, controller='switching')
-    cmds = sim_run.node_commands(args, str(default_params_path()))
+    cmds = launcher.node_commands(args, str(default_params_path()))
     assert tuple(cmds) == graph.CLOSED_LOOP
     specs = graph.node_specs('sim', [default_params_path()], use_sim_time=True)
     for spec in specs:  # the same processes, each with its own node-qualified settings

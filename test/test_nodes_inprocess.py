@@ -25,7 +25,7 @@ from twoview_servo_ros.nodes.common import latest_only_qos, transient_local_qos 
 from twoview_servo_ros.nodes.controller_node import ControllerNode  # noqa: E402
 from twoview_servo_ros.nodes.estimator_node import EstimatorNode  # noqa: E402
 from twoview_servo_ros.nodes.matcher_node import MatcherNode  # noqa: E402
-from twoview_servo_ros.experiments.sim_run import trigger_reply
+from twoview_servo_ros.experiments.evaluator import trigger_reply
 
 DOMAIN_ID = 101
 CAM = PinholeCamera.from_fov(60.0, 640, 480)

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from twoview_servo_ros.wire.layouts import parse_trigger_message, trigger_message
-from twoview_servo_ros.experiments import sim_run
+from twoview_servo_ros.experiments import evaluator
 
 T_TARGET = 10.123456789012345  # more digits than the old '%.9f' prose carried
 T_IMAGE = 10.223456789012345
@@ -35,11 +35,11 @@ def test_prose_or_other_json_is_rejected(message: str) -> None:
     with pytest.raises(ValueError, match='trigger response'):
         parse_trigger_message(message)
     with pytest.raises(RuntimeError, match="service 'go_to_target'"):
-        sim_run.trigger_reply('go_to_target', SimpleNamespace(success=True, message=message))
+        evaluator.trigger_reply('go_to_target', SimpleNamespace(success=True, message=message))
 
 
 class FakeEvaluator:
-    """The services of the node graph as ``sim_run.Evaluator.call`` sees them."""
+    """The services of the node graph as ``evaluator.Evaluator.call`` sees them."""
 
     def __init__(self, answers: dict[str, list[tuple[bool, str]]]) -> None:
         self.answers = answers
@@ -50,7 +50,7 @@ class FakeEvaluator:
     def call(self, name: str, timeout_s: float) -> tuple[bool, dict[str, Any]]:
         self.calls.append(name)
         ok, message = self.answers[name].pop(0)
-        return sim_run.trigger_reply(name, SimpleNamespace(success=ok, message=message))
+        return evaluator.trigger_reply(name, SimpleNamespace(success=ok, message=message))
 
     def spin(self, seconds: float) -> None:
         if 'reset_to_start' in self.calls:  # the controller answers frames after the reset
@@ -71,7 +71,7 @@ def answers() -> dict[str, list[tuple[bool, str]]]:
 
 def test_teach_and_place_reads_the_times_from_the_json() -> None:
     ev = FakeEvaluator(answers())
-    assert sim_run.teach_and_place(ev, 5.0) == (T_RESET, T_IMAGE)
+    assert evaluator.teach_and_place(ev, 5.0) == (T_RESET, T_IMAGE)
     # the image taken before the move is not the target: asked again until a newer one
     assert ev.calls == ['go_to_target', 'capture_target', 'capture_target', 'capture_target',
                         'reset_to_start', 'start']
@@ -82,4 +82,4 @@ def test_teach_and_place_names_a_missing_time() -> None:
     a = answers()
     a['reset_to_start'] = [(True, trigger_message('reset to start'))]
     with pytest.raises(RuntimeError, match="no time 'sim_time_s'"):
-        sim_run.teach_and_place(FakeEvaluator(a), 5.0)
+        evaluator.teach_and_place(FakeEvaluator(a), 5.0)

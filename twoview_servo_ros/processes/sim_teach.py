@@ -1,6 +1,6 @@
 """``sim_teach``: the teach step of sim.launch.py, a one-shot process beside the nodes.
 
-Teach by showing, then home, as ``twoview-servo sim`` does (``sim_run.teach_and_place``, the
+Teach by showing, then home, as ``twoview-servo sim`` does (``evaluator.teach_and_place``, the
 same code): ``go_to_target`` (p3dx_sim), ``capture_target`` (feature_matcher) until the image
 is one rendered after the move, ``reset_to_start`` (p3dx_sim), and once switching_controller
 has answered a frame taken there, ``start``. Then it exits 0 and the nodes home on their own.
@@ -35,7 +35,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                    help='wall seconds for the nodes to come up and for each step')
     args = p.parse_args(own)
     logging.basicConfig(level=logging.INFO, format='[sim_teach] %(message)s')
-    from ..experiments.sim_run import ServoClient, teach_and_place
+    from ..experiments.evaluator import ServoClient, teach_and_place
     previous = stopping.install()
     client: Optional[ServoClient] = None
     try:
