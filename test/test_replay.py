@@ -1,6 +1,6 @@
 """``twoview-servo replay`` / ``plot`` on a synthetic recorded run.
 
-The "recording" is made here, independently of ``tools.replay``: two textured planes (a wall
+The "recording" is made here, independently of ``experiments.replay``: two textured planes (a wall
 8 m ahead of the target camera and a panel 4 m ahead) rendered by exact homography warps
 along a planar path, run through FeatureMatcher -> (float32 matches layout) ->
 TwoViewEstimator -> (geometry layout) -> core.servo.ServoLoop (the controller node's step,
@@ -32,6 +32,7 @@ from twoview_servo_ros.core.frames import paper_to_ros
 from twoview_servo_ros.core.p3dx import VelocityLimits
 from twoview_servo_ros.core.params import configs_from_flat, load_params_file
 from twoview_servo_ros.core.servo import ServoLoop
+from twoview_servo_ros.experiments import plot_bag, record
 from twoview_servo_ros.experiments import replay as R
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -242,7 +243,7 @@ def test_plot_recorded_run(run, capsys) -> None:
     assert cli.main(['plot', str(d / 'run'), '--out', str(png)]) == 0
     assert png.stat().st_size > 10_000
     assert f'{N_FRAMES - START_FRAME} servo states' in capsys.readouterr().out
-    rows = R.run_rows(R.read_run(str(d / 'run'), need_images=False))
+    rows = plot_bag.run_rows(R.read_run(str(d / 'run'), need_images=False))
     assert rows[0]['x'] == pytest.approx(pose(START_FRAME)[0])
     assert rows[0]['z'] == pytest.approx(pose(START_FRAME)[1])
 
@@ -312,8 +313,8 @@ def test_start_recorder_command(tmp_path: Path, monkeypatch) -> None:
         def __init__(self, cmd, **kw):
             seen['cmd'], seen['kw'] = cmd, kw
 
-    monkeypatch.setattr(R.subprocess, 'Popen', FakePopen)
-    R.start_recorder(tmp_path / 'rec', env={'ROS_DOMAIN_ID': '7'}, use_sim_time=True)
+    monkeypatch.setattr(record.subprocess, 'Popen', FakePopen)
+    record.start_recorder(tmp_path / 'rec', env={'ROS_DOMAIN_ID': '7'}, use_sim_time=True)
     cmd = seen['cmd']
     assert cmd[:3] == [sys.executable, '-m', 'twoview_servo_ros.nodes.bag_record_node']
     assert f'bag_record:output:={(tmp_path / "rec").resolve()}' in cmd

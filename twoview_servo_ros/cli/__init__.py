@@ -402,7 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_give_up_arg(p)
     p.set_defaults(func=cmd_sweep)
     # subcommands that need ROS or the simulator live in experiments/ and are optional here
-    for mod in ('sim_run', 'bench', 'replay', 'video'):
+    for mod in ('sim_run', 'bench', 'replay', 'plot_bag', 'video'):
         try:
             m = importlib.import_module(f'..experiments.{mod}', __package__)
         except ImportError:

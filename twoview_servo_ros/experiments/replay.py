@@ -1,44 +1,40 @@
-"""``twoview-servo replay BAG`` and ``twoview-servo plot BAG``: recorded runs without ROS.
+"""``twoview-servo replay BAG``: a recorded run replayed without ROS.
 
-replay
-    Open loop: the bag's ``camera/image_raw`` frames go through the same core pipeline as
-    the nodes (``core.pipeline.Pipeline``: matcher -> estimator -> servo loop),
-    with the intrinsics of the bag's ``camera/camera_info`` and the
-    settings of the params YAML (the node sections ``feature_matcher``, ``model_estimator``,
-    ``switching_controller`` over ``/**``, as the nodes read them). Writes under ``--out``:
-    ``bag/`` (a rosbag2 directory with the replayed ``cmd_vel``, ``servo/state`` and
-    ``two_view/geometry``, stamped with the source frames' header stamps), ``replay.png``
-    (replayed against recorded v, w, e_cx, e_tx, h13, h33) and ``agreement.json``; prints the
-    agreement (max |dv|, |dw| and their RMS over the frames both runs answered).
+Open loop: the bag's ``camera/image_raw`` frames go through the same core pipeline as the
+nodes (``core.pipeline.Pipeline``: matcher -> estimator -> servo loop), with the intrinsics
+of the bag's ``camera/camera_info`` and the settings of the params YAML (the node sections
+``feature_matcher``, ``model_estimator``, ``switching_controller`` over ``/**``, as the
+nodes read them). Writes under ``--out``: ``bag/`` (a rosbag2 directory with the replayed
+``cmd_vel``, ``servo/state`` and ``two_view/geometry``, stamped with the source frames'
+header stamps), ``replay.png`` (replayed against recorded v, w, e_cx, e_tx, h13, h33) and
+``agreement.json``; prints the agreement (max |dv|, |dw| and their RMS over the frames
+both runs answered).
 
-    The target image: ``--target IMAGE`` (a file, read as the matcher node reads
-    ``target_image_path``), ``--target-from-bag TIME`` (the camera frame nearest to TIME
-    seconds after the bag's first frame, header stamps), ``--target-stamp SEC`` (the frame
-    whose header stamp is nearest SEC), or else the bag's ``target/image``.
-    The servo starts where the recorded one did (the first recorded servo/state not
-    ``idle``), at the first frame when the bag has no servo/state; frames before the start
-    are answered with zero velocity, as the controller node answers them. When the bag has
-    servo/state, only the frames the live servo answered are replayed (the live pipeline
-    keeps only the newest frame, so under load it may skip some).
+The target image: ``--target IMAGE`` (a file, read as the matcher node reads
+``target_image_path``), ``--target-from-bag TIME`` (the camera frame nearest to TIME
+seconds after the bag's first frame, header stamps), ``--target-stamp SEC`` (the frame
+whose header stamp is nearest SEC), or else the bag's ``target/image``.
+The servo starts where the recorded one did (the first recorded servo/state not
+``idle``), at the first frame when the bag has no servo/state; frames before the start
+are answered with zero velocity, as the controller node answers them. When the bag has
+servo/state, only the frames the live servo answered are replayed (the live pipeline
+keeps only the newest frame, so under load it may skip some).
 
-    Time rule (``core.servo.ServoLoop``, the controller node's own step): servo time is the
-    frame's header stamp, and saturation's dt is the time between consecutive frame stamps,
-    so a replay reproduces a live run whatever clock the robot ran on.
+Time rule (``core.servo.ServoLoop``, the controller node's own step): servo time is the
+frame's header stamp, and saturation's dt is the time between consecutive frame stamps,
+so a replay reproduces a live run whatever clock the robot ran on.
 
-    Recorded commands are read from ``servo/state`` (one per answered frame, keyed by the
-    frame stamp, v and w as published on cmd_vel); without it, from ``cmd_vel``: the first
-    command received after each frame (TwistStamped: the one with the frame's stamp).
-
-plot
-    The paper-style figure (``experiments.plots.plot_run``) of a recorded run from its
-    ``servo/state``, ``cmd_vel`` (through servo/state), ``odom`` (ground truth, the path
-    panel) and ``two_view/geometry`` (inlier counts).
+Recorded commands are read from ``servo/state`` (one per answered frame, keyed by the
+frame stamp, v and w as published on cmd_vel); without it, from ``cmd_vel``: the first
+command received after each frame (TwistStamped: the one with the frame's stamp).
 
 A missing bag: exit code 2 (bad input). A corrupt or truncated one: a message on stderr, exit
 code 1, nothing written (all outputs are staged in a hidden directory / file and moved into
 place at the end).
 
-``start_recorder`` starts ``bag_record`` as a child process for ``twoview-servo sim --record``.
+What a bag holds of a run (``read_run``, ``iter_images``, ``topic_of``, ``decode_image``) is
+read here for ``plot`` (``experiments.plot_bag``) and ``video`` too; the recording itself,
+``sim --record``, is ``experiments.record``'s.
 """
 from __future__ import annotations
 
@@ -46,10 +42,7 @@ import argparse
 import json
 import logging
 import math
-import os
 import shutil
-import signal
-import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass, field
@@ -59,7 +52,6 @@ from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence
 import numpy as np
 
 from ..cli import types as T
-from ..processes import graph
 from ..wire import layouts
 from ..wire.bag import BagError, BagReader, BagWriter, qos_profile_yaml
 from ..wire.bag import messages as M
@@ -81,19 +73,6 @@ CMD_VEL = '/cmd_vel'
 STATE = '/servo/state'
 GEOMETRY = '/two_view/geometry'
 ODOM = '/odom'
-# the topics `twoview-servo sim --record` records; a type makes bag_record subscribe at once
-# (cmd_vel is discovered: the controller may publish Twist or TwistStamped)
-RECORD_TOPICS = ('camera/image_raw:sensor_msgs/msg/Image',
-                 'camera/camera_info:sensor_msgs/msg/CameraInfo',
-                 'cmd_vel',
-                 'servo/state:std_msgs/msg/Float64MultiArray',
-                 'two_view/geometry:std_msgs/msg/Float64MultiArray',
-                 'odom:nav_msgs/msg/Odometry',
-                 '/clock:rosgraph_msgs/msg/Clock',
-                 'target/image:sensor_msgs/msg/Image',
-                 'two_view/debug_image:sensor_msgs/msg/Image',
-                 'servo/pose:geometry_msgs/msg/PoseStamped',
-                 'servo/goal:geometry_msgs/msg/PoseStamped')
 
 
 class ReplayError(Exception):
@@ -451,64 +430,12 @@ def replay(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------------------------
-# plot BAG
-
-
-def run_rows(rec: Recorded) -> list[dict]:
-    """plot_run rows: the servo states from the start on, with odom pose and inliers."""
-    odom_ns = np.array([o[0] for o in rec.odom], np.int64)
-    geo = {int(round(g.stamp * 1e9)): g for g in rec.geometries}
-    rows = []
-    started = False
-    for s in rec.states:
-        started = started or s['phase'] != 'idle'
-        if not started:
-            continue
-        ns = int(round(s['stamp'] * 1e9))
-        r = dict(s)
-        r['t'] = r['t_servo']
-        r['x'] = r['z'] = r['phi'] = math.nan
-        if odom_ns.size:
-            j = int(np.argmin(np.abs(odom_ns - ns)))
-            p = rec.odom[j][1]
-            r['x'], r['z'], r['phi'] = p.x, p.z, p.phi
-        g = geo.get(ns)
-        if g is not None:
-            r['f_inliers'], r['h_inliers'] = g.f_inliers, g.h_inliers
-        rows.append(r)
-    return rows
-
-
-def plot(args: argparse.Namespace) -> int:
-    from .plots import plot_run
-    bag = Path(args.bag)
-    out = Path(args.out) if args.out else bag.parent / f'{bag.name}_run.png'
-    rec = read_run(str(bag), need_images=False)
-    if not rec.states:
-        raise ReplayError(f'bag {bag} has no {STATE} messages to plot')
-    rows = run_rows(rec)
-    if not rows:
-        raise ReplayError(f'bag {bag}: the recorded servo never left idle')
-    if not rec.odom:
-        log.warning(f'bag {bag} has no {ODOM}: the path panel is empty')
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{out.stem}.partial-', suffix='.png', dir=out.parent)
-    os.close(fd)
-    try:
-        plot_run(rows, tmp, f'recorded run {bag.name}')
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    print(f'{len(rows)} servo states of {bag} plotted into {out}')
-    return 0
-
-
-# ----------------------------------------------------------------------------------------------
 # CLI
 
 
-def _guarded(fn):
+def guarded(fn):
+    """``fn`` as a subcommand: a bad params file, bag or request is an exit code and a line on
+    stderr, not a traceback (replay and plot alike)."""
     def run(args: argparse.Namespace) -> int:
         try:
             return fn(args)
@@ -538,43 +465,4 @@ def add_parser(sub: Any) -> None:
     p.add_argument('--out', metavar='DIR', help='output directory (default: BAG_replay)')
     p.add_argument('--tolerance', type=T.non_negative_float, default=None,
                    help='exit 3 when max |dv| or |dw| exceeds this')
-    p.set_defaults(func=_guarded(replay))
-    p = T.add_epilog(sub.add_parser('plot', help='paper-style figure of a recorded run'))
-    p.add_argument('bag', type=T.existing_path,
-                   help='rosbag2 directory with servo/state (and odom)')
-    p.add_argument('--out', metavar='PNG', help='output PNG (default: BAG_run.png)')
-    p.set_defaults(func=_guarded(plot))
-
-
-# ----------------------------------------------------------------------------------------------
-# Recording for `twoview-servo sim --record DIR`
-
-
-def start_recorder(out_dir: str | os.PathLike[str], topics: Optional[Sequence[str]] = None,
-                   env: Optional[Mapping[str, str]] = None, use_sim_time: bool = False,
-                   stdout: Any = subprocess.DEVNULL, storage: str = 'mcap'
-                   ) -> subprocess.Popen:
-    """Start ``bag_record`` writing ``out_dir``; stop it with ``stop_recorder`` (SIGINT).
-
-    ``topics``: ``name`` or ``name:pkg/msg/Type`` entries (default ``RECORD_TOPICS``).
-    ``out_dir`` must not exist; it appears complete when the recorder has stopped.
-    """
-    topics = list(RECORD_TOPICS if topics is None else topics)
-    sets = {'output': Path(out_dir).resolve(), 'storage': storage,
-            'topics': '[' + ', '.join(json.dumps(t) for t in topics) + ']'}
-    if use_sim_time:
-        sets['use_sim_time'] = 'true'
-    cmd = graph.command('bag_record_node', (), sets)
-    return subprocess.Popen(cmd, env=None if env is None else dict(env), stdout=stdout,
-                            stderr=subprocess.STDOUT)
-
-
-def stop_recorder(proc: subprocess.Popen, timeout_s: float = 20.0) -> int:
-    """SIGINT the recorder and wait for it to finish the bag (SIGKILL after ``timeout_s``)."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        return proc.wait(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.wait()
+    p.set_defaults(func=guarded(replay))

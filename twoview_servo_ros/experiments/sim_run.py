@@ -235,10 +235,10 @@ def _run(args: argparse.Namespace) -> int:
     try:
         env = graph.child_env()
         if args.record:
-            from . import replay
+            from . import record
             f = open(log_dir / 'bag_record.log', 'w')
             files.append(f)
-            rec = stopping.register(replay.start_recorder(args.record, None, env,
+            rec = stopping.register(record.start_recorder(args.record, None, env,
                                                           use_sim_time=True, stdout=f))
         cmds = launcher.node_commands(args, params_file, launcher.write_rig_file(args, log_dir))
         launcher.spawn_nodes(cmds, env, log_dir, procs, files)
@@ -286,8 +286,8 @@ def _run(args: argparse.Namespace) -> int:
         codes = graph.stop(procs, settle_s=1.0 if reason == 'interrupted' else 0.0)
         log.debug(f'nodes stopped in {time.monotonic() - t_stop:.2f} s')
         if rec is not None:  # after the nodes, so the controller's final zero is recorded
-            from . import replay
-            replay.stop_recorder(rec)
+            from . import record
+            record.stop_recorder(rec)
             stopping.unregister(rec)
         for f in files:
             f.close()
