@@ -98,7 +98,10 @@ class RenderedRun:
     ``rig`` (``sim.rigs``: a name or a rig file) is the simulated robot's camera, mount,
     clock and base; ``image_profile``, ``camera_hz`` and ``latency`` override the rig's where
     given. The nodes' belief is the rig's (its ``belief()`` overlay under ``params``), off by
-    ``belief_error`` (``{'mount.pitch_deg': 1.0, ...}``) where given.
+    ``belief_error`` (``{'mount.pitch_deg': 1.0, ...}``) where given. ``front_params``: the
+    params file of the front end (matcher, estimator, mount) where it is not ``params``, whose
+    controller, policy and limits the servo keeps (``bench --params`` beside its
+    ``--loop-params``, as ``bench.fronts.Front.build`` combines them).
     """
 
     start: Pose2D
@@ -115,6 +118,7 @@ class RenderedRun:
     latency: Optional[LatencyModel] = None    # None: the rig's (ideal: lockstep)
     rig: str = 'ideal'
     belief_error: Optional[dict] = None       # added to the believed mount / timing
+    front_params: Optional[str] = None        # None: the front end of ``params`` too
 
     def __post_init__(self) -> None:
         rig = load_rig(self.rig)  # an unknown rig or a bad file: ValueError before any run
@@ -198,6 +202,10 @@ def run_rendered(job: RenderedRun) -> dict[str, Any]:
         rig = job.the_rig
         # as the nodes would build them: the rig's belief under the params file
         configs, limits = node_configs(job.params, rig.belief(job.belief_error))
+        if job.front_params is not None:  # the servo of one file behind the front of another
+            front_configs, _ = node_configs(job.front_params, rig.belief(job.belief_error))
+            configs = dict(front_configs, controller=configs['controller'],
+                           policy=configs['policy'])
         if job.give_up_s is not None:
             configs['controller'] = dataclasses.replace(configs['controller'],
                                                         give_up_s=float(job.give_up_s))

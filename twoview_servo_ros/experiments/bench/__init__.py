@@ -40,9 +40,11 @@ What is measured (all in one run, so the figures share the machine's load):
    its right reference; a pipeline that locks on a nearer box is off the wall's model by
    the choice of plane. ``final_error_m`` is the
    final distance to the target of a closed loop run with each configuration: ``--loop sim``
-   runs it in the PyBullet world in this process (10 Hz camera, the core objects the nodes
-   use, the controller of ``--loop-params``, by default the params file's, both
-   configurations under it), ``--loop synth`` in the
+   runs it in the PyBullet world in this process, the run of ``sweep --world sim``
+   (``experiments.sweep.run_rendered``: lockstep, 10 Hz camera, the ideal rig, the core
+   objects the nodes use; it ends at the frame where the servo ends it or servo time reaches
+   the duration, the pose of that frame), with the controller of ``--loop-params``, by
+   default the params file's, both configurations under it; ``--loop synth`` in the
    synthetic point loop (``core.synthetic``) with each
    configuration's estimator settings and, as pixel noise, the median RMS Sampson residual
    its matches had on the bench frames.
@@ -214,8 +216,7 @@ def _run(args: argparse.Namespace) -> int:
             log('profiling')
             results['profile'] = {p.name: profile_pipeline(p, msgs)
                                   for p in (ours, base, strong)}
-        results.update(closed_loops(args, loop, params_file, configs, res, world,
-                                    (ours, base), log))
+        results.update(closed_loops(args, loop, params_file, configs, res, log))
         if not args.no_sim:
             log('simulator fps / real-time factor')
             results['sim'] = sim_figures(args.scene, args.seed, poses,
@@ -297,18 +298,16 @@ def vision_results(res: dict[str, dict], strong: Any, d_over_nz: Optional[float]
 
 
 def closed_loops(args: argparse.Namespace, loop: str, params_file: str, configs: dict,
-                 res: dict[str, dict], world: Any, fronts: tuple[Any, Any], log: Log
-                 ) -> dict[str, Any]:
+                 res: dict[str, dict], log: Log) -> dict[str, Any]:
     """``final_error_m`` and ``closed_loop``: ours and the tutorial baseline closing the loop
     (``--loop sim|synth|none``) under the controller of ``--loop-params``."""
-    ours, base = fronts
     loop_file = str(args.loop_params or params_file)
     loop_cfg, loop_limits = node_configs(loop_file)
     dur = args.loop_duration or (10.0 if args.quick else 1.5 * loop_cfg['controller'].T2)
     if loop == 'sim':
         log(f'closed loop in the simulator, {dur:g} s each, {Path(loop_file).name}')
-        loops = {'ours': sim_loop(world, ours, loop_cfg, loop_limits, dur),
-                 'baseline': sim_loop(world, base, loop_cfg, loop_limits, dur)}
+        loops = {name: sim_loop(front, args.scene, args.seed, params_file, loop_file, dur)
+                 for name, front in (('ours', 'ours'), ('baseline', 'tutorial'))}
     elif loop == 'synth':
         noise = {k: res[k]['accuracy']['f_residual_px_median'] for k in res}
         noise = {k: v if math.isfinite(v) else 1.0 for k, v in noise.items()}

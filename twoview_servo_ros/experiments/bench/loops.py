@@ -1,8 +1,8 @@
 """Closed loops of the bench (``final_error_m``) and the simulator's own figures (render fps,
-real-time factor)."""
+real-time factor). The rendered loop is the sweep's (``experiments.sweep.run_rendered``): one
+loop, one stop rule, for both."""
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, Mapping, Sequence
 
@@ -12,31 +12,26 @@ from ...core.estimation import EstimatorConfig
 from ...core.frames import Pose2D
 from ...core.p3dx import VelocityLimits
 from .common import CAMERA_HZ, START
-from .fronts import Front
 
 
-def sim_loop(world: Any, front: Front, configs: Mapping[str, Any], limits: VelocityLimits,
+def sim_loop(front: str, scene: str, seed: int, params_file: str, loop_file: str,
              duration_s: float) -> dict[str, Any]:
-    """The closed loop in the PyBullet world: render -> the front end's pipeline (the servo of
-    ``configs`` and ``limits``) -> wheels, from ``START``."""
-    world.reset(START)
-    pipe = front.build(servo_configs=configs, limits=limits)
-    n = int(round(duration_s * CAMERA_HZ))
-    t_wall = time.perf_counter()
-    k = 0
-    for k in range(n + 1):
-        msg = front.codec.image_msg(world.render())
-        r = pipe.step(front.codec.image_array(msg), k / CAMERA_HZ)
-        if pipe.servo.end_reason:  # converged, or the target lost
-            break
-        world.set_command(r.v, r.w)
-        world.step(1.0 / CAMERA_HZ)
-    pose = world.pose()
-    return {'final_error_m': math.hypot(pose.x, pose.z), 'x_m': abs(pose.x),
-            'z_m': abs(pose.z), 'phi_deg': abs(math.degrees(pose.phi)),
-            'converged': bool(pipe.servo.ctrl.converged),
-            'end_reason': pipe.servo.end_reason or 'timed_out', 'sim_s': k / CAMERA_HZ,
-            'wall_s': time.perf_counter() - t_wall}
+    """The closed loop in the PyBullet world from ``START``: the rendered sweep's run
+    (``experiments.sweep.run_rendered``, in lockstep on the ideal rig at 10 Hz, its stop
+    rule: the frame whose state ends the run, or the first at servo time >= ``duration_s``,
+    with the world left at that frame), the front end ``front`` (``fronts.FRONT_NAMES``) of
+    ``params_file`` before the servo of ``loop_file``. One loop for the sweep and the bench,
+    so that their figures are of the same loop. A run that raised is an error here too."""
+    # at call time: the sweep imports bench.fronts, whose package imports this module
+    from ..sweep import RenderedRun, run_rendered
+    s = run_rendered(RenderedRun(START, scene, seed, params=loop_file, duration_s=duration_s,
+                                 front=front, front_params=params_file))
+    if s['end_reason'] == 'error':
+        raise RuntimeError(f"the {front} closed loop failed: {s.get('error', '')}")
+    e = s['final_error']
+    return {'final_error_m': e['position_m'], 'x_m': e['x_m'], 'z_m': e['z_m'],
+            'phi_deg': e['phi_deg'], 'converged': s['converged'],
+            'end_reason': s['end_reason'], 'sim_s': s['duration_s'], 'wall_s': s['wall_s']}
 
 
 def synth_loop(configs: Mapping[str, Any], limits: VelocityLimits, est_cfg: EstimatorConfig,
