@@ -57,6 +57,36 @@ def test_a_start_facing_away_ends_with_no_model():
     assert s['final_error']['phi_deg'] == pytest.approx(180.0, abs=0.5)
 
 
+def test_a_start_facing_away_runs_front_params_front_end_before_the_params_servo(
+        monkeypatch, tmp_path):
+    """``front_params`` (the bench's ``--params`` beside its ``--loop-params``): the matcher
+    and estimator of that file, the controller, policy and limits of ``params``, as
+    ``bench.fronts.Front.build`` combines them; without it, everything is ``params``'."""
+    servo = tmp_path / 'servo.yaml'
+    servo.write_text('/**:\n  ros__parameters:\n    controller:\n      k_c: 0.31\n'
+                     '    matcher:\n      n_features: 700\n')
+    front = tmp_path / 'front.yaml'
+    front.write_text('/**:\n  ros__parameters:\n    controller:\n      k_c: 0.77\n'
+                     '    matcher:\n      n_features: 900\n')
+    seen = []
+
+    class Recording(S.Pipeline):
+        def __init__(self, configs, camera, limits, **kw):
+            seen.append((configs, limits))
+            super().__init__(configs, camera, limits, **kw)
+
+    monkeypatch.setattr(S, 'Pipeline', Recording)
+    away = Pose2D(0.0, -4.0, math.pi)  # no model at once: the run ends after give_up_s
+    for fp in (str(front), None):
+        s = S.run_rendered(S.RenderedRun(start=away, give_up_s=0.3, params=str(servo),
+                                         front_params=fp))
+        assert s['end_reason'] == 'no_model', s.get('error')
+    (mixed, limits), (alone, _) = seen
+    assert mixed['matcher'].n_features == 900 and mixed['controller'].k_c == 0.31
+    assert alone['matcher'].n_features == 700 and alone['controller'].k_c == 0.31
+    assert mixed['estimator'] == alone['estimator'] and limits == seen[1][1]
+
+
 def test_the_image_profile_reaches_the_runs():
     """jobs_for gives every run the profile; an unknown one fails before any run."""
     jobs = S.jobs_for(3, 0, 'photo', None, None, image_profile='harsh')
