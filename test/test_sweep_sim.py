@@ -57,6 +57,7 @@ def test_a_start_facing_away_ends_with_no_model():
     assert s['final_error']['phi_deg'] == pytest.approx(180.0, abs=0.5)
 
 
+@pytest.mark.sim  # rendered; the table of conftest marks it by its name too
 def test_a_start_facing_away_runs_front_params_front_end_before_the_params_servo(
         monkeypatch, tmp_path):
     """``front_params`` (the bench's ``--params`` beside its ``--loop-params``): the matcher
