@@ -29,13 +29,10 @@ from typing import Any, Iterable, Optional, Sequence
 import yaml
 
 from . import schema
-from .controllers import ControllerConfig
-from .estimation import EstimatorConfig
-from .mount import MountConfig
 from .p3dx import VelocityLimits
 from .ranges import RANGES
 from .schema import NODES, SECTION_NODE
-from .switching import PolicyConfig
+from .sections import SECTIONS, all_defaults, field_defaults  # noqa: F401 (re-exported)
 
 __all__ = ['RANGES', 'NODES', 'ParamsError', 'load_params_file', 'load_node_params',
            'node_configs', 'configs_from_flat', 'validate_flat', 'build']
@@ -67,21 +64,6 @@ def default_params_path() -> Path | None:
     return config_path(PARAMS_FILE)
 
 
-SECTIONS = {'controller': ControllerConfig, 'policy': PolicyConfig,
-            'estimator': EstimatorConfig, 'mount': MountConfig}
-
-
-def _register_matcher() -> None:
-    try:
-        from .features import MatcherConfig
-    except ImportError:  # pragma: no cover - features is part of the core
-        return
-    SECTIONS['matcher'] = MatcherConfig
-
-
-_register_matcher()
-
-
 # ----------------------------------------------------------------------------------------------
 # The nodes: which sections each declares and its own parameters are core.schema's
 # (:data:`NODES`, ``schema.node_params``); this module reads files against them.
@@ -96,30 +78,6 @@ def flatten(d: dict, prefix: str = '') -> dict[str, Any]:
             out.update(flatten(v, name + '.'))
         else:
             out[name] = v
-    return out
-
-
-def field_defaults(section: str) -> dict[str, Any]:
-    """Dotted name -> default for each field of a section's dataclass."""
-    cls = SECTIONS[section]
-    out = {}
-    for f in dataclasses.fields(cls):
-        if f.default is not dataclasses.MISSING:
-            val = f.default
-        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-            val = f.default_factory()  # type: ignore[misc]
-        else:
-            continue
-        if isinstance(val, tuple):
-            val = list(val)
-        out[f'{section}.{f.name}'] = val
-    return out
-
-
-def all_defaults(sections: Iterable[str] = tuple(SECTIONS)) -> dict[str, Any]:
-    out = {}
-    for s in sections:
-        out.update(field_defaults(s))
     return out
 
 

@@ -6,7 +6,7 @@ Two kinds of parameter:
 - the pipeline's (``controller.*``, ``policy.*``, ``estimator.*``, ``matcher.*``,
   ``mount.*``), the fields of the core's config dataclasses, which the non-ROS tools use
   too. Their schema lives where it is enforced, each part once: the default is the
-  dataclass field's (``core.params.SECTIONS``), the closed range is ``core.ranges.RANGES``,
+  dataclass field's (``core.sections.SECTIONS``), the closed range is ``core.ranges.RANGES``,
   the choices of a string field are the constants its dataclass checks, and :data:`DOCS`
   here gives the unit and the meaning. :func:`pipeline_params` joins them.
 - the nodes' own (``camera.*``, ``limits.*``, ``image_transport``, the simulator's and the
@@ -38,6 +38,7 @@ import yaml
 from .estimation import F_METHODS, H_METHODS
 from .p3dx import VelocityLimits
 from .ranges import RANGES
+from .sections import all_defaults
 from .switching import POLICIES
 
 
@@ -434,7 +435,7 @@ def pipeline_params() -> list[Param]:
     """The fields of the config sections as :class:`Param` s: default from the dataclass,
     range from ``core.ranges``, unit, text and choices from :data:`DOCS`."""
     out = []
-    for name, default in _defaults().items():
+    for name, default in all_defaults().items():
         section = name.split('.', 1)[0]
         d = DOCS[name]
         out.append(Param(name, tuple(default) if isinstance(default, list) else default,
@@ -503,11 +504,6 @@ def yaml_value(v: Any) -> str:
     except yaml.YAMLError:
         plain = False
     return text if plain and text else "'" + text.replace("'", "''") + "'"
-
-
-def _defaults() -> dict[str, Any]:
-    from .params import all_defaults  # params imports this module
-    return all_defaults()
 
 
 # ----------------------------------------------------------------------------------------------
