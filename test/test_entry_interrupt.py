@@ -2,9 +2,11 @@
 traceback (twoview_servo_ros/entry.py, the console script of setup.py).
 
 The command runs as its console script does (``from <module> import <function>``, as
-setup.py names it), with ``-X importtime``: each import it finishes is a line on stderr,
-so the SIGINT is sent while numpy, the first of the command's heavy imports, loads, long
-before ``cli.main`` installs its own handling.
+setup.py names it), with an import hook that holds the import of numpy, the first of the
+command's heavy imports, for up to a minute after saying so on stderr: the SIGINT is sent
+then, while the command is certainly still importing (on a loaded machine a signal sent on
+a timing guess could land after the imports), long before ``cli.main`` installs its own
+handling.
 """
 import runpy
 import signal
@@ -32,19 +34,33 @@ def console_script(monkeypatch, name: str = 'twoview-servo') -> tuple[str, str]:
 
 def start(monkeypatch, *argv: str) -> subprocess.Popen:
     module, func = console_script(monkeypatch)
-    code = (f'import sys; sys.argv = ["twoview-servo", *{list(argv)!r}]; '
+    code = (HOLD + f'import sys; sys.argv = ["twoview-servo", *{list(argv)!r}]; '
             f'from {module} import {func}; sys.exit({func}())')
-    return subprocess.Popen([sys.executable, '-X', 'importtime', '-c', code], cwd=ROOT,
+    return subprocess.Popen([sys.executable, '-c', code], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+#: an import hook for the child: the first import of numpy says so on
+#: stderr and waits there (inside the import), so the test's SIGINT lands during the imports
+HOLD = """
+import sys, time
+class _Hold:
+    def find_spec(self, name, path=None, target=None):
+        if name == 'numpy':
+            sys.meta_path.remove(self)
+            sys.stderr.write('held import: numpy\\n'); sys.stderr.flush()
+            time.sleep(60)
+        return None
+sys.meta_path.insert(0, _Hold())
+"""
+
+
 def interrupt_at(proc: subprocess.Popen, module: str) -> tuple[str, str]:
-    """SIGINT once ``module`` (or a submodule) has been imported; stdout and stderr."""
+    """SIGINT while the import of ``module`` is held (``HOLD``); stdout and stderr."""
     seen = []
     for line in proc.stderr:
         seen.append(line)
-        name = line.rsplit('|', 1)[-1].strip()  # 'import time: self | cumulative | name'
-        if line.startswith('import time:') and name.split('.')[0] == module:
+        if line.strip() == f'held import: {module}':
             break
     else:
         pytest.fail(f'{module} was never imported: {"".join(seen)[-2000:]}')
