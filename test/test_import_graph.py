@@ -146,11 +146,27 @@ def test_module_level_imports_have_no_cycle_through_the_packages():
 
 @pytest.mark.parametrize('name', sorted(m for m in MODULES if not m.endswith('__main__')))
 def test_every_module_imports(name):
-    """Each module imports (in one process, in name order); one that needs an optional
-    package that is not installed here is skipped, never a module of the package."""
+    """Each module imports (in one process, in name order). One that needs a package of an
+    optional extra (``OPTIONAL``: ROS 2, Dask) that is not installed here is skipped; any
+    other missing package fails: it would be a missing install requirement."""
     try:
         importlib.import_module(name)
     except ModuleNotFoundError as exc:
-        if exc.name and (exc.name == PKG or exc.name.startswith(PKG + '.')):
+        if not optional(exc.name or ''):
             raise
-        pytest.skip(f'{name} needs {exc.name}, not installed')
+        pytest.skip(f'{name} needs {exc.name} (an optional extra), not installed')
+
+
+#: top-level packages of setup.py's optional extras (``ros``: rclpy and the message
+#: packages; ``dask``) and of a ROS install (launch); nothing else may be missing
+OPTIONAL = ('rclpy', 'dask', 'distributed', 'launch', 'launch_ros', 'ament_index_python')
+
+
+def optional(module: str) -> bool:
+    root = module.split('.')[0]
+    return root in OPTIONAL or root.endswith(('_msgs', '_srvs', '_interfaces'))
+
+
+def test_only_the_optional_extras_may_be_missing():
+    assert optional('rclpy.node') and optional('sensor_msgs.msg') and optional('dask')
+    assert not optional('numpy') and not optional('cv2') and not optional(PKG + '.core')
