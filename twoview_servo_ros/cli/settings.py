@@ -58,23 +58,12 @@ def parse_setting(text: str) -> tuple[str, Any]:
         value = P.coerce(key, value, default, from_file=False)
     except P.ParamsError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
-    lo_hi = _range(key)
+    lo_hi = P.range_of(key)
     if lo_hi is not None and isinstance(value, (int, float)) and not isinstance(value, bool) \
             and not (lo_hi[0] <= value <= lo_hi[1]):
         raise argparse.ArgumentTypeError(f'{key} = {value!r} outside [{lo_hi[0]:g}, '
                                          f'{lo_hi[1]:g}]')
     return key, value
-
-
-def _range(key: str) -> Optional[tuple]:
-    from ..core import params as P
-    if key in P.RANGES:
-        return P.RANGES[key]
-    for node in P.NODES:
-        r = P.node_ranges(node).get(key)
-        if r is not None:
-            return r
-    return None
 
 
 def add_set_arg(p: argparse.ArgumentParser) -> None:
@@ -89,17 +78,6 @@ def add_set_arg(p: argparse.ArgumentParser) -> None:
                    'own options win over it')
 
 
-def _unflatten(flat: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name, value in flat.items():
-        *heads, last = name.split('.')
-        d = out
-        for h in heads:
-            d = d.setdefault(h, {})
-        d[last] = value
-    return out
-
-
 def overlay_document(path: Optional[str], sets: list[tuple[str, Any]]) -> dict[str, Any]:
     """The params document of ``path`` (checked; empty when None) with ``sets`` in the node
     section of every node that declares each name."""
@@ -110,7 +88,7 @@ def overlay_document(path: Optional[str], sets: list[tuple[str, Any]]) -> dict[s
             if key in P.node_defaults(node):
                 doc.setdefault(node, {})[key] = value
     return {(name if name == P.WILDCARD else '/' + name):
-            {P.ROS_PARAMETERS: _unflatten(flat)} for name, flat in doc.items()}
+            {P.ROS_PARAMETERS: P.unflatten(flat)} for name, flat in doc.items()}
 
 
 def _no_aliases_dumper() -> type:

@@ -81,6 +81,18 @@ def flatten(d: dict, prefix: str = '') -> dict[str, Any]:
     return out
 
 
+def unflatten(flat: dict[str, Any]) -> dict[str, Any]:
+    """Dotted names -> the nested dict of a params file (the inverse of :func:`flatten`)."""
+    out: dict[str, Any] = {}
+    for name, value in flat.items():
+        *heads, last = name.split('.')
+        d = out
+        for h in heads:
+            d = d.setdefault(h, {})
+        d[last] = value
+    return out
+
+
 def node_defaults(node: str) -> dict[str, Any]:
     """Every parameter ``node`` declares (its sections, its own, rclpy's), with defaults."""
     out = all_defaults(NODES[node])
@@ -95,6 +107,17 @@ def node_ranges(node: str) -> dict[str, tuple]:
     out = {k: r for k, r in RANGES.items() if k.split('.', 1)[0] in sections}
     out.update({p.name: p.range for p in schema.node_params(node) if p.range is not None})
     return out
+
+
+def range_of(name: str) -> Optional[tuple]:
+    """The closed range of parameter ``name`` (a pipeline field's or a node's own), if any."""
+    if name in RANGES:
+        return RANGES[name]
+    for node in NODES:
+        r = node_ranges(node).get(name)
+        if r is not None:
+            return r
+    return None
 
 
 def known_names() -> dict[str, Any]:
